@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import axes_jet
 from .machine import Machine
 from .schedule import Schedule
 
@@ -41,10 +40,13 @@ class SegmentBlocks:
 
 
 def _axes_at(sched: Schedule, machine: Machine, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Machine axes and tooltip at any s (in any order): the rotary turn of C is unwrapped
+    along the path, so s is sorted first and the result handed back in the order asked."""
     path = sched.segment.path
-    Pj, Oj = path.position(s), path.orientation(s)
-    q, _ = axes_jet(machine.kinematics, Pj, Oj, c_start=sched.segment.c_start)
-    return q[0], Pj[0]
+    su, back = np.unique(s, return_inverse=True)
+    P = path.point(su)
+    q = machine.kinematics.inverse(P, path.axis(su), c_start=sched.segment.c_start).q
+    return q[back], P[back]
 
 
 def _chord_error(sched: Schedule, machine: Machine, s0, s1, q0, q1, P0, P1, tcp: bool) -> np.ndarray:
@@ -52,7 +54,7 @@ def _chord_error(sched: Schedule, machine: Machine, s0, s1, q0, q1, P0, P1, tcp:
     path = sched.segment.path
     lam = _FRACTIONS
     s = (s0[:, None] + (s1 - s0)[:, None] * lam).ravel()
-    P_ref = path.position(s)[0].reshape(s0.size, lam.size, 3)
+    P_ref = path.point(s).reshape(s0.size, lam.size, 3)
     if tcp or not machine.kinematics.five_axis:
         P_lin = P0[:, None, :] + lam[None, :, None] * (P1 - P0)[:, None, :]
     else:

@@ -92,6 +92,7 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     # The path's own points and the midpoints between them join the grid: a short CL chord
     # with a large rotary step is a feature far narrower than the knot spacing.
     fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
+    uniform = s
     s = np.unique(np.concatenate([s, fit, 0.5 * (fit[1:] + fit[:-1])]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)
     geom = grid_geometry(path, machine, s, cap, c_start=c_start)
@@ -110,6 +111,7 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     band = tuple(_band(M, start) for M in B)
     qstart = np.clip(np.searchsorted(knots, xq, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
     prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start)
+    prob.on_uniform = np.isin(s, uniform)
     prob.quad_band = (_band(Bq, qstart), qstart)
     return prob
 
@@ -304,6 +306,7 @@ class _Window:
         self.q = np.flatnonzero((qs + w >= lo) & (qs < hi))
         self.qband, self.qstart = qb[self.q], qs[self.q]
         self.qw = prob.quad_w[self.q]
+        self.on_uniform = prob.on_uniform[self.g]
 
     def ratios(self, coef):
         h, h1, h2 = (_band_eval(B, self.start, coef) for B in self.band)
@@ -311,6 +314,10 @@ class _Window:
 
     def worst(self, coef) -> float:
         return max(float(np.abs(r.value).max()) if r.value.size else 0.0 for r in self.ratios(coef))
+
+    def pointwise(self, coef) -> np.ndarray:
+        """The largest |ratio| at every grid point of the window."""
+        return np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in self.ratios(coef)]), axis=1)
 
     def time(self, coef):
         h = np.maximum(_band_eval(self.qband, self.qstart, coef), 1e-12)
@@ -321,14 +328,21 @@ class _Window:
         np.add.at(grad, cols, self.qband * gq[:, None])
         return T, grad[self.lo:self.hi]
 
-    def rows(self, rs, threshold):
+    def rows(self, rs, threshold, forced):
+        """Linearised rows of the limits near binding: at the uniform grid points, where a
+        ratio peaks between them, and where an earlier step broke a limit (``forced``)."""
         vals, starts, rhs = [], [], []
         B0, B1, B2 = self.band
         for r in rs:
             for m in range(r.value.shape[1]):
                 y = r.value[:, m]
                 for sign in ((1.0, -1.0) if r.signed else (1.0,)):
-                    sel = np.flatnonzero(sign * y > threshold)
+                    z = sign * y
+                    # Between the uniform points the path's own points only add a row where
+                    # they peak: elsewhere their rows nearly repeat their neighbours'.
+                    zp = np.pad(z, 1, mode="edge")
+                    peak = (z >= zp[:-2]) & (z >= zp[2:])
+                    sel = np.flatnonzero((z > threshold) & (self.on_uniform | peak | forced))
                     if sel.size:
                         vals.append(sign * (r.dh[sel, m][:, None] * B0[sel] + r.dh1[sel, m][:, None] * B1[sel]
                                             + r.dh2[sel, m][:, None] * B2[sel]))
@@ -355,9 +369,11 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
     rho = 0.3
     scale = max(float(coef[lo:hi].max()), 1e-9)
     small = 0
+    # grid points whose rows the LP needs although they are not peaks: those a step broke
+    forced = np.zeros(win.g.size, dtype=bool)
     for _ in range(max_iter):
         stats["lp"] = stats.get("lp", 0) + 1
-        A, b = win.rows(win.ratios(coef), ROW_THRESHOLD)
+        A, b = win.rows(win.ratios(coef), ROW_THRESHOLD, forced)
         c = coef[lo:hi]
         width = rho * np.maximum(c, 0.05 * scale)
         bounds = np.column_stack([np.maximum(-width, -c), width])
@@ -376,6 +392,13 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             continue
         accepted = False
         step = 1.0
+        trial = coef.copy()
+        trial[lo:hi] = np.maximum(c + res.x, 0.0)
+        broken = (win.pointwise(trial) > 1.0) & ~forced
+        if broken.any():
+            # the LP did not see these points' rows: add them and solve again
+            forced |= broken
+            continue
         for _ in range(4):  # backtrack until the true constraints hold
             trial = coef.copy()
             trial[lo:hi] = np.maximum(c + step * res.x, 0.0)

@@ -106,6 +106,18 @@ class PathSpline:
         v = np.stack([self.ori(s, k) for k in range(4)])
         return jets.normalize(v)
 
+    def point(self, s_mm: np.ndarray) -> np.ndarray:
+        """P(s) alone, (n, 3) [mm]: what :meth:`position` gives as its value, without the jet."""
+        return self.pos(self.u_of_s(s_mm))
+
+    def axis(self, s_mm: np.ndarray) -> np.ndarray:
+        """The unit tool axis O(s) alone, (n, 3)."""
+        s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
+        if self.ori is None:
+            return np.broadcast_to([0.0, 0.0, 1.0], (s.size, 3)).copy()
+        v = self.ori(s)
+        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
     def radius_of_curvature(self, s_mm: np.ndarray) -> np.ndarray:
         """Radius of curvature 1/|P''(s)| [mm] (inf on straight pieces)."""
         P2 = self.position(s_mm)[2]

@@ -13,7 +13,7 @@ Polynomials are numpy coefficient arrays, highest power first (as in scipy.signa
 from __future__ import annotations
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import optimize
 
 
 def pid_closed_loop(Ka: float, Kt: float, rg: float, J: float, B: float,
@@ -71,6 +71,7 @@ def is_stable(den: np.ndarray) -> bool:
 
 def frequency_response(num: np.ndarray, den: np.ndarray, w_rad_s: np.ndarray) -> np.ndarray:
     """Complex G(j w) on the angular frequencies ``w_rad_s``."""
+    from scipy import signal  # scipy.signal costs a second to import; most runs never need it
     _, h = signal.freqs(num, den, worN=np.asarray(w_rad_s, dtype=float))
     return h
 
