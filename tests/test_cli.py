@@ -17,7 +17,7 @@ def invoke(*args):
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
 
 
-@pytest.mark.parametrize("cmd", [[], ["run"], ["inspect"], ["verify"], ["compare"]])
+@pytest.mark.parametrize("cmd", [[], ["run"], ["inspect"], ["verify"], ["compare"], ["batch"], ["validate"]])
 def test_help_has_example(cmd):
     r = invoke(*cmd, "--help")
     assert r.exit_code == 0
@@ -151,3 +151,24 @@ def test_inch_program_stays_inch(tmp_path):
     assert "G20 G90 G94" in nc and "X1.0000" in nc and "M30" in nc
     feeds = [float(w[1:]) for ln in nc.splitlines() if not ln.startswith("(") for w in ln.split() if w.startswith("F")]
     assert max(feeds) <= 20.0 * 1.001  # in/min, capped by the programmed F20
+
+
+def test_same_inputs_give_byte_identical_files(tmp_path):
+    args = (SAMPLES / "planar_corners.ngc", "-m", XY, "--no-verify", "--trajectory", "-q")
+    a = tmp_path / "a"
+    assert invoke("run", *args, "-o", a).exit_code == 0
+    first = {p.name: p.read_bytes() for p in a.iterdir()}
+    assert invoke("run", *args, "-o", a).exit_code == 0
+    assert len(first) == 4
+    for name, data in first.items():
+        assert (a / name).read_bytes() == data, name
+    summary = json.loads((a / "planar_corners.summary.json").read_text())
+    assert "runtime_s" not in summary and "stamp_utc" not in summary
+    assert summary["content_hash"].startswith("sha256:")
+    # --stamp adds the timings, and leaves the program alone
+    c = tmp_path / "c"
+    r = invoke("run", *args, "-o", c, "--stamp")
+    assert r.exit_code == 0
+    stamped = json.loads((c / "planar_corners.summary.json").read_text())
+    assert stamped["runtime_s"] > 0 and "stamp_utc" in stamped
+    assert (c / "planar_corners.nc").read_bytes() == (a / "planar_corners.nc").read_bytes()

@@ -97,8 +97,10 @@ def test_tracking_coefficients_directly():
     m = parse_machine(text)
     assert m.axis("X").K == (0.0, 1.0e-4, 1.0e-5)
     assert m.axis("X").bandwidth_rad_s is None
+    # identified K1..K3 given with plant + pid override the plant's, which still gives G(s)
     both = edit("    pid: {Kp: 10, Ki: 50, Kd: 0.3}\n", "    pid: {Kp: 10, Ki: 50, Kd: 0.3}\n    tracking: {K1: 0, K2: 0, K3: 0}\n")
-    assert "not both" in err(both)
+    X = parse_machine(both).axis("X")
+    assert X.K == (0.0, 0.0, 0.0) and X.bandwidth_rad_s == pytest.approx(244.24, rel=1e-3)
 
 
 def test_kinematics_type_and_offsets():

@@ -105,3 +105,22 @@ def test_verify_command(tmp_path):
     assert r.exit_code == 1
     r = CliRunner().invoke(main, ["verify", str(tmp_path / "nope.json")])
     assert r.exit_code == 1 and "no such summary" in r.output
+
+
+def test_closest_orientation_between_table_samples():
+    # the tool axis turns 0.8 rad per mm: a table step of 0.02 mm is 16 mrad, so the
+    # closest reference axis has to be found between the table's samples
+    from feedopt.simulate import closest_orientation
+
+    s = np.linspace(0.0, 2.0, 201)
+    th = 0.3 + 0.8 * s
+    P = np.c_[s, np.zeros_like(s), np.zeros_like(s)]
+    O = np.c_[np.sin(th), np.zeros_like(th), np.cos(th)]
+    path = fit_path(P, O, tol_mm=None)
+    rng = np.random.default_rng(3)
+    s_at = rng.uniform(0.2, 1.8, 500)
+    th_at = 0.3 + 0.8 * s_at
+    off = rng.uniform(1e-4, 3e-3, s_at.size)  # tilted out of the plane of motion by `off`
+    O_act = np.c_[np.sin(th_at) * np.cos(off), np.sin(off), np.cos(th_at) * np.cos(off)]
+    ang = closest_orientation(path, O_act)
+    np.testing.assert_allclose(ang, off, rtol=1e-4, atol=2e-7)

@@ -246,15 +246,18 @@ def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start: flo
         return P_jet[..., :k].copy(), inv.singular
     sg = kin.tilt_sign
     O = jets.normalize(O_jet)
-    tilt = sg * jets.arccos(O[..., 2])
-    if kin.kind == "ac-table":
-        c = jets.atan2(sg * O[..., 0], -sg * O[..., 1])
-        spin = -c
-        spin[0] = np.pi - inv.q[:, 4]
-    else:
-        c = jets.atan2(sg * O[..., 1], -sg * O[..., 0])
-        spin = c.copy()
-        spin[0] = inv.q[:, 4]
+    # At a vertical tool axis the derivatives of arccos and atan2 blow up; those points are
+    # the singular ones, whose derivatives are set to zero below.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        tilt = sg * jets.arccos(O[..., 2])
+        if kin.kind == "ac-table":
+            c = jets.atan2(sg * O[..., 0], -sg * O[..., 1])
+            spin = -c
+            spin[0] = np.pi - inv.q[:, 4]
+        else:
+            c = jets.atan2(sg * O[..., 1], -sg * O[..., 0])
+            spin = c.copy()
+            spin[0] = inv.q[:, 4]
     tilt[0] = inv.q[:, 3]
     c[0] = inv.q[:, 4]
     if inv.singular.size:

@@ -25,10 +25,13 @@ KINEMATICS_AXES = {
 _OFFSET_KEYS = {"ac-table": ("L_ac_z", "L_tya_z"), "bc-table": ("L_bc_z", "L_tyb_z")}
 
 _TOP_KEYS = ("name", "description", "kinematics", "servo_period_s", "axes", "tangential", "contour")
-_AXIS_KEYS = ("plant", "pid", "tracking", "limits", "travel_mm", "travel_deg")
+_AXIS_KEYS = ("plant", "pid", "closed_loop", "tracking", "limits", "travel_mm", "travel_deg")
 _PLANT_KEYS = ("Ka", "Kt", "rg", "J", "B")
 _PID_KEYS = ("Kp", "Ki", "Kd")
 _TRACK_KEYS = ("K1", "K2", "K3")
+_CLOSED_LOOP_KEYS = ("num", "den")
+#: a given closed loop G(s) must have |G(0) - 1| below this (a position loop follows a constant)
+CLOSED_LOOP_DC_TOL = 0.01
 _LIMIT_KEYS = ("vmax", "amax", "jmax")
 _CONTOUR_KEYS = ("position_mm", "orientation_rad")
 
@@ -46,8 +49,10 @@ class Limits:
 class Axis:
     """One machine axis: limits, servo model and tracking-error coefficients.
 
-    ``num``/``den`` are the closed-loop G(s) (None when only K1..K3 were given);
-    ``K`` = (K1, K2, K3) as used by the contour-error model; ``travel`` in mm or rad.
+    ``num``/``den`` are the closed-loop G(s): the file's ``closed_loop`` if given, else from
+    ``plant`` + ``pid`` (None when only K1..K3 were given). ``K`` = (K1, K2, K3) as used by the
+    contour-error model: the file's ``tracking`` if given, else the Maclaurin series of G.
+    ``gain`` is K = Ka Kt rg (None without a plant); ``travel`` in mm or rad.
     """
 
     name: str
@@ -110,7 +115,17 @@ class _LineDict(dict):
 
 
 class _Loader(yaml.SafeLoader):
-    pass
+    def construct_object(self, node, deep=False):
+        # PyYAML's scalar constructors let Python errors out for some malformed values
+        # (2001-02-30, !!int x, !!timestamp x, an int of over 4300 digits): make them YAML errors.
+        try:
+            return super().construct_object(node, deep=deep)
+        except (ValueError, TypeError, AttributeError, OverflowError):
+            value = node.value if isinstance(node, yaml.ScalarNode) else ""
+            shown = value if len(value) <= 40 else value[:37] + "..."
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read {shown!r} as {node.tag.rsplit(':', 1)[-1]}",
+                node.start_mark) from None
 
 
 def _construct_mapping(loader, node):
@@ -120,6 +135,11 @@ def _construct_mapping(loader, node):
     d.line = node.start_mark.line + 1
     for knode, vnode in node.value:
         key = loader.construct_object(knode, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            raise InputError(loader.name, knode.start_mark.line + 1,
+                             "a key must be a plain value, not a list or mapping") from None
         if key in d:
             raise InputError(loader.name, knode.start_mark.line + 1, f"duplicate key {key!r}")
         d[key] = loader.construct_object(vnode, deep=True)
@@ -156,7 +176,11 @@ class _Ctx:
         v = node[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(node, key, f"{where}.{key}: expected a number, got {v!r}")
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an int beyond the float range
+            self.fail(node, key, f"{where}.{key}: must be finite, got an integer too large "
+                      "for a float")
         if not math.isfinite(v):
             self.fail(node, key, f"{where}.{key}: must be finite, got {v}")
         if positive and (v < 0 or (v == 0 and not allow_zero)):
@@ -171,25 +195,37 @@ def load_machine(path: str | Path) -> Machine:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(str(p), None, "machine file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        line = exc.object[:exc.start].count(b"\n") + 1
+        raise InputError(str(p), line, f"byte 0x{exc.object[exc.start]:02x} is not UTF-8 text "
+                         "(a machine file is YAML text)") from None
+    except OSError as exc:
         raise InputError(str(p), None, f"cannot read machine file: {exc}") from None
     return parse_machine(text, str(p))
 
 
 def parse_machine(text: str, source: str = "<machine>") -> Machine:
     """Validate machine-file YAML text (see :func:`load_machine`)."""
-    loader = _Loader(text)
-    loader.name = source
+    loader = None
     try:
+        loader = _Loader(text)  # refuses non-printable characters already
+        loader.name = source
         doc = loader.get_single_data()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         raise InputError(source, mark.line + 1 if mark else None,
-                         f"YAML syntax error: {exc.problem or exc.context}") from None
+                         "YAML syntax error: " + " ".join(str(exc.problem or exc.context).split())
+                         ) from None
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1 if isinstance(exc.position, int) else None
+        ch = f"U+{exc.character:04X}" if isinstance(exc.character, int) else repr(exc.character)
+        raise InputError(source, line, f"character {ch} is not allowed in YAML "
+                         "(is this a machine file?)") from None
     except yaml.YAMLError as exc:
-        raise InputError(source, None, f"YAML error: {exc}") from None
+        raise InputError(source, None, "YAML error: " + " ".join(str(exc).split())) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     ctx = _Ctx(source)
     if not isinstance(doc, dict):
         raise InputError(source, None, "a machine file is a YAML mapping with keys "
@@ -205,7 +241,7 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
                     ("type", "L_ac_z", "L_tya_z", "L_bc_z", "L_tyb_z", "tilt_branch",
                      "singular_tilt_rad"), required=("type",))
         kind = kin_node["type"]
-    if kind not in KINEMATICS_AXES:
+    if not isinstance(kind, str) or kind not in KINEMATICS_AXES:
         hint = difflib.get_close_matches(str(kind), list(KINEMATICS_AXES), n=1, cutoff=0.4)
         ctx.fail(kin_node, "type", f"kinematics.type {kind!r} is not one of "
                  f"{', '.join(KINEMATICS_AXES)}" + (f"; did you mean {hint[0]!r}?" if hint else ""))
@@ -270,10 +306,8 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
             ctx.fail(node, tkey, f"{where}.{tkey}: expected [min, max] with min < max, got {t!r}")
         travel = (math.radians(t[0]), math.radians(t[1])) if rotary else (float(t[0]), float(t[1]))
 
-    has_model = "plant" in node or "pid" in node
-    if has_model and "tracking" in node:
-        ctx.fail(node, "tracking", f"{where}: give either plant + pid or tracking (K1, K2, K3), not both")
-    if has_model:
+    num = den = gain = None
+    if "plant" in node or "pid" in node:
         for k in ("plant", "pid"):
             if k not in node:
                 ctx.fail(node, None, f"{where}: missing {k!r} (plant and pid go together)")
@@ -289,10 +323,48 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
             pls = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in servo.poles(den))
             ctx.fail(node, "pid", f"{where}: the closed loop is unstable (poles {pls}); "
                      "every pole needs a negative real part: check the gains and plant")
+        gain = Ka * Kt * rg
+    if "closed_loop" in node:
+        # an identified (or otherwise known) G(s) replaces the one of plant + pid
+        num, den = _parse_closed_loop(ctx, node, where)
+    if "tracking" in node:
+        # identified K1..K3 override the Maclaurin coefficients of G(s)
+        tr = ctx.mapping(node, "tracking", where + ".tracking", _TRACK_KEYS, required=_TRACK_KEYS)
+        K = tuple(ctx.number(tr, k, where + ".tracking", positive=False) for k in _TRACK_KEYS)
+    elif num is not None:
         K = servo.tracking_coefficients(num, den)
-        return Axis(name, rotary, limits, K, tuple(num), tuple(den), Ka * Kt * rg, travel)
-    if "tracking" not in node:
-        ctx.fail(node, None, f"{where}: needs a servo model: plant + pid, or tracking (K1, K2, K3)")
-    tr = ctx.mapping(node, "tracking", where + ".tracking", _TRACK_KEYS, required=_TRACK_KEYS)
-    K = tuple(ctx.number(tr, k, where + ".tracking", positive=False) for k in _TRACK_KEYS)
-    return Axis(name, rotary, limits, K, None, None, None, travel)
+    else:
+        ctx.fail(node, None, f"{where}: needs a servo model: plant + pid, closed_loop (num, den), "
+                 "or tracking (K1, K2, K3)")
+    return Axis(name, rotary, limits, K, None if num is None else tuple(float(v) for v in num),
+                None if den is None else tuple(float(v) for v in den), gain, travel)
+
+
+def _parse_closed_loop(ctx: _Ctx, node, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """``closed_loop: {num, den}``: a proper, stable, continuous-time G(s) with G(0) close to 1."""
+    w = where + ".closed_loop"
+    cl = ctx.mapping(node, "closed_loop", w, _CLOSED_LOOP_KEYS, required=_CLOSED_LOOP_KEYS)
+    polys = {}
+    for k in _CLOSED_LOOP_KEYS:
+        v = cl[k]
+        if (not isinstance(v, list) or not v
+                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)):
+            ctx.fail(cl, k, f"{w}.{k}: expected a list of numbers (polynomial coefficients in s, "
+                     f"highest power first), got {v!r}")
+        if not all(math.isfinite(c) for c in v):
+            ctx.fail(cl, k, f"{w}.{k}: coefficients must be finite, got {v!r}")
+        polys[k] = np.trim_zeros(np.array(v, dtype=float), "f")
+    num, den = polys["num"], polys["den"]
+    if den.size < 2:
+        ctx.fail(cl, "den", f"{w}.den: needs degree 1 or more (a dynamic loop), got {cl['den']!r}")
+    if num.size == 0 or num.size > den.size:
+        ctx.fail(cl, "num", f"{w}.num: G(s) must be proper and nonzero (degree of num <= degree of den "
+                 f"= {den.size - 1}), got {cl['num']!r}")
+    if not servo.is_stable(den):
+        pls = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in servo.poles(den))
+        ctx.fail(cl, "den", f"{w}: G(s) is unstable (poles {pls}); every pole needs a negative real part")
+    g0 = num[-1] / den[-1]
+    if not abs(g0 - 1.0) <= CLOSED_LOOP_DC_TOL:
+        ctx.fail(cl, "num", f"{w}: G(0) = num(0)/den(0) = {g0:.6g}, but a position loop has G(0) = 1 "
+                 f"(within {CLOSED_LOOP_DC_TOL:g}): check the last coefficients of num and den")
+    return num, den

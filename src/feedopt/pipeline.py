@@ -199,6 +199,9 @@ class RunOptions:
     verify: bool = True
     verify_rounds: int = 6
     end_overshoot_limit_mm: float | None = None
+    #: put the run's wall time (``runtime_s``) and a UTC time stamp into the written summary;
+    #: without it, the same inputs and options give byte-identical files
+    stamp: bool = False
 
 
 @dataclass
@@ -486,12 +489,35 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
 
 
 def run(input_path: str | Path, machine_path: str | Path, outdir: str | Path,
-        opts: RunOptions = RunOptions()) -> dict:
+        opts: RunOptions = RunOptions(), stem: str | None = None) -> dict:
     """Schedule a toolpath and write ``<stem>.nc``, ``<stem>.blocks.csv``, ``<stem>.summary.json``
     (and ``<stem>.traj.csv`` with ``opts.trajectory``). Everything is computed before anything
-    is written, and each file is written atomically. Returns the summary dict."""
+    is written, and each file is written atomically. Returns the summary dict (with
+    ``runtime_s`` always; the written summary has it only with ``opts.stamp``)."""
     res = compute(input_path, machine_path, opts)
-    return write_outputs(res, Path(outdir), Path(input_path).stem, opts)
+    res.summary["content_hash"] = content_hash(input_path, machine_path, opts)
+    return write_outputs(res, Path(outdir), stem or Path(input_path).stem, opts)
+
+
+def content_hash(input_path: str | Path, machine_path: str | Path, opts: RunOptions) -> str:
+    """SHA-256 over the input's and the machine file's bytes, the options and the version:
+    equal hashes mean a rerun would write the same files (batch skips such files)."""
+    import hashlib
+    from dataclasses import replace
+
+    h = hashlib.sha256()
+    for label, path in (("input", input_path), ("machine", machine_path)):
+        try:
+            data = Path(path).read_bytes()
+        except FileNotFoundError:
+            raise InputError(str(path), None, f"no such {label} file") from None
+        except OSError as exc:
+            raise InputError(str(path), None, f"cannot read {label} file: {exc.strerror}") from None
+        h.update(f"{label}:{len(data)}:".encode())
+        h.update(data)
+    h.update(json.dumps(_options_dict(replace(opts, stamp=False)), sort_keys=True, default=str).encode())
+    h.update(f"feedopt {__version__}".encode())
+    return "sha256:" + h.hexdigest()
 
 
 def _options_dict(opts: RunOptions) -> dict:

@@ -105,8 +105,25 @@ def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float =
     n = int(max(200, min(2_000_000, path.length_mm * samples_per_mm)))
     s_grid = np.linspace(0.0, path.length_mm, n)
     O_grid = path.orientation(s_grid)[0]
-    chord, _ = cKDTree(O_grid).query(O)
-    return 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
+    _, idx = cKDTree(O_grid).query(O)
+    # The table seeds the search; where the tool axis turns fast, one table step is many
+    # mrad, so Newton's method on d/ds (O . O_ref(s)) = 0 finds the closest axis between.
+    lo = s_grid[np.maximum(idx - 1, 0)]
+    hi = s_grid[np.minimum(idx + 1, n - 1)]
+    s = s_grid[idx]
+    for _ in range(4):
+        jet = path.orientation(s)
+        g1 = np.einsum("ni,ni->n", O, jet[1])
+        g2 = np.einsum("ni,ni->n", O, jet[2])
+        # g2 < 0 near a maximum of the dot product; elsewhere step halfway toward it
+        step = np.where(g2 < 0, -g1 / np.where(g2 < 0, g2, -1.0), 0.0)
+        s = np.clip(s + step, lo, hi)
+    O_ref = path.orientation(s)[0]
+    cross = np.linalg.norm(np.cross(O, O_ref), axis=1)
+    ang = np.arctan2(cross, np.einsum("ni,ni->n", O, O_ref))
+    # never worse than the table's own nearest axis
+    chord = np.linalg.norm(O - O_grid[idx], axis=1)
+    return np.minimum(ang, 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
 
 
 def axes_table(machine: Machine, path: PathSpline, c_start=None, per_mm: float = 50.0):

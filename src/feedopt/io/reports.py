@@ -99,9 +99,17 @@ def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
     files = {f"{stem}.nc": program, f"{stem}.blocks.csv": blocks_csv(res)}
     if opts.trajectory:
         files[f"{stem}.traj.csv"] = trajectory_csv(res)
-    summary["outputs"] = {k.split(".", 1)[1].replace(".csv", "").replace(".json", ""): str(outdir / k)
+    summary["outputs"] = {k[len(stem) + 1:].replace(".csv", "").replace(".json", ""): str(outdir / k)
                           for k in list(files) + [f"{stem}.summary.json"]}
-    files[f"{stem}.summary.json"] = dumps(summary) + "\n"
+    written = dict(summary)
+    if getattr(opts, "stamp", False):
+        import datetime
+
+        written["stamp_utc"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    else:
+        # timings differ from run to run: without --stamp the files are reproducible
+        written.pop("runtime_s", None)
+    files[f"{stem}.summary.json"] = dumps(written) + "\n"
     try:
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
