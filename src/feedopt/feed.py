@@ -176,11 +176,16 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
 
     t(s) is integrated by Gauss-Legendre on a dense grid, with the substitution
     s = s_end ± Δ u^3 on the first and last intervals, where h -> 0 makes the integrand
-    singular; s(t_k) is then found by Newton's method on the exact t(s).
+    singular; s(t_k) is the quintic Hermite interpolant through s, f and f f' at the nodes.
     """
     L = feed.length_mm
     n_spans = feed.knots.size - 2 * FEED_DEGREE - 1
     nodes = np.linspace(0.0, L, n_spans * nodes_per_span + 1)
+    # From rest s grows like t^3 and the Hermite pieces must carry the jerk there too:
+    # the first and last node intervals are refined toward the ends (cubically).
+    d = nodes[1]
+    ends = d * (np.arange(1, 8) / 8.0) ** 3
+    nodes = np.unique(np.concatenate([nodes, ends, L - ends]))
     t_nodes = np.concatenate([[0.0], np.cumsum(_interval_times(feed, nodes[:-1], nodes[1:]))])
     total = float(t_nodes[-1])
     if not np.isfinite(total) or total / period_s > 2e8:

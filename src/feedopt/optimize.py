@@ -92,6 +92,11 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     # The path's own points and the midpoints between them join the grid: a short CL chord
     # with a large rotary step is a feature far narrower than the knot spacing.
     fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
+    # Starting from rest, the ratios change on the scale of the distance from the end: the
+    # first and last spans get points crowding toward the ends too.
+    span = knots[FEED_DEGREE + 1] - knots[FEED_DEGREE]
+    ends = span * (np.arange(1, 16) / 16.0) ** 2
+    s = np.unique(np.concatenate([s, ends, path.length_mm - ends]))
     uniform = s
     s = np.unique(np.concatenate([s, fit, 0.5 * (fit[1:] + fit[:-1])]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)

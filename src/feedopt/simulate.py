@@ -137,6 +137,12 @@ def axes_table(machine: Machine, path: PathSpline, c_start=None, per_mm: float =
 
     n = int(max(200, min(2_000_000, path.length_mm * per_mm)))
     s_tab = np.linspace(0.0, path.length_mm, n)
+    fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
+    if fit is not None and fit.size > 1:
+        # A short chord with a large rotary step is a feature far narrower than the table
+        # step: the path's own points and quarter points between them join the table.
+        quarters = fit[:-1, None] + np.diff(fit)[:, None] * np.array([0.0, 0.25, 0.5, 0.75])
+        s_tab = np.unique(np.concatenate([s_tab, quarters.ravel(), fit[-1:]]))
     qj, _ = axes_jet(machine.kinematics, path.position(s_tab), path.orientation(s_tab), c_start=c_start)
 
     def q_of_s(s):
