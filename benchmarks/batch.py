@@ -35,7 +35,9 @@ def main() -> None:
         for jobs in (1, 2):
             out = Path(d) / f"out{jobs}"
             cmd = [sys.executable, "-m", "feedopt.cli", "batch", str(src), "-m", args.machine, "-o", str(out),
-                   "--jobs", str(jobs), "--json", "-q"] + (["--no-verify"] if args.no_verify else [])
+                   "--jobs", str(jobs), "--json", "-q",
+                   "--machine-for", f"planar_*={ROOT / 'configs' / 'thesis-2axis.yaml'}",
+                   "--machine-for", f"linuxcnc_*={ROOT / 'configs' / 'linuxcnc-xyzbc-trt.yaml'}"] + (["--no-verify"] if args.no_verify else [])
             t0 = time.perf_counter()
             p = subprocess.run(cmd, capture_output=True, text=True)
             wall = time.perf_counter() - t0

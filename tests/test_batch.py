@@ -119,6 +119,22 @@ def test_discover_and_plan(tree, tmp_path):
     # a.csv and a.ngc share a stem: both outputs keep their extension in the name
     assert [t.stem for t in tasks] == ["a_csv", "a_ngc", "broken", "b"]
     assert tasks[3].outdir == str(out / "sub")
+    # --machine-for rules: first match wins, on the relative path or the name
+    tasks = plan(files, tree, out, "default.yaml", RunOptions(),
+                 rules=[("sub/*", "sub.yaml"), ("*.ngc", "ngc.yaml")])
+    assert [t.machine for t in tasks] == ["default.yaml", "ngc.yaml", "default.yaml", "sub.yaml"]
+
+
+def test_machine_for_rule_picks_the_machine(tree, tmp_path):
+    (tree / "broken.csv").unlink()
+    AC = str(ROOT / "configs" / "thesis-5axis-ac.yaml")
+    out = tmp_path / "out"
+    r = invoke("batch", tree, "-m", AC, "--machine-for", "sub/*.ngc=" + XY, "-o", out, "--json", "-q", *FAST)
+    assert r.exit_code == 0, r.stderr
+    rows = {f["file"]: f for f in json.loads(r.stdout)["files"]}
+    assert rows["sub/b.ngc"]["machine"] == XY and rows["a.csv"]["machine"] == AC
+    assert json.loads((out / "sub" / "b.summary.json").read_text())["machine"] == XY
+    assert invoke("batch", tree, "-m", AC, "--machine-for", "oops", "-o", out).exit_code == 2
 
 
 def test_batch_usage_errors(tmp_path):

@@ -66,11 +66,23 @@ def discover(root: str | Path, pattern: str | None = None, exclude: Iterable[Pat
     return sorted(found, key=lambda p: p.relative_to(root).as_posix())
 
 
+def machine_for(rel: str, default: str | Path, rules: Iterable[tuple[str, str]] = ()) -> str:
+    """The machine file of a file (path relative to the batch root): the first rule whose
+    glob matches the path or the file name, else the default."""
+    name = rel.rsplit("/", 1)[-1]
+    for pattern, machine in rules:
+        if fnmatch.fnmatch(rel, pattern) or fnmatch.fnmatch(name, pattern):
+            return str(machine)
+    return str(default)
+
+
 def plan(files: list[Path], root: str | Path, outdir: str | Path, machine: str | Path, opts,
-         force: bool = False) -> list[Task]:
+         force: bool = False, rules: Iterable[tuple[str, str]] = ()) -> list[Task]:
     """Tasks for the files: outputs mirror the directory tree under ``outdir``; inputs that
-    share a stem in one directory (part.csv, part.ngc) get the extension in theirs."""
+    share a stem in one directory (part.csv, part.ngc) get the extension in theirs; ``rules``
+    (glob, machine file) pick another machine for the files they match."""
     root, outdir = Path(root), Path(outdir)
+    rules = list(rules)
     by_dir: dict[tuple[Path, str], int] = {}
     for p in files:
         key = (p.parent, p.stem)
@@ -79,13 +91,14 @@ def plan(files: list[Path], root: str | Path, outdir: str | Path, machine: str |
     for p in files:
         rel = p.relative_to(root)
         stem = p.stem if by_dir[(p.parent, p.stem)] == 1 else f"{p.stem}_{p.suffix.lstrip('.').lower()}"
-        tasks.append(Task(str(p), rel.as_posix(), str(outdir / rel.parent), stem, str(machine), opts, force))
+        tasks.append(Task(str(p), rel.as_posix(), str(outdir / rel.parent), stem,
+                          machine_for(rel.as_posix(), machine, rules), opts, force))
     return tasks
 
 
 def _row(task: Task, status: str, summary: dict | None = None, message: str = "",
          runtime_s: float | None = None) -> dict:
-    row = {"file": task.rel, "status": status, "message": message, "outputs": None,
+    row = {"file": task.rel, "machine": task.machine, "status": status, "message": message, "outputs": None,
            "blocks": None, "cycle_time_programmed_s": None, "cycle_time_s": None, "saving": None,
            "max_contour_position_mm": None, "max_contour_orientation_rad": None,
            "max_drive_ratio": None, "verified": None, "content_hash": None, "runtime_s": runtime_s}

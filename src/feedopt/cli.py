@@ -347,6 +347,9 @@ def compare(input_path, machine_path, fmt, tcp, png, as_json, quiet):
 @click.option("--glob", "pattern", default=None,
               help="Only files matching this pattern (relative to DIR, e.g. '*.ngc' or 'blades/**/*.apt'); "
                    "default: every file with a toolpath extension.")
+@click.option("--machine-for", "machine_rules", multiple=True, metavar="GLOB=MACHINE",
+              help="Files matching GLOB (relative path or name) use MACHINE instead of -m; repeatable, "
+                   "first match wins.")
 @click.option("--fail-fast", is_flag=True, help="Stop at the first file that fails or exceeds a limit.")
 @click.option("--force", is_flag=True, help="Process files even when their outputs are up to date.")
 @click.option("--dask-scheduler", "dask_address", default=None, metavar="ADDRESS",
@@ -358,7 +361,8 @@ def compare(input_path, machine_path, fmt, tcp, png, as_json, quiet):
 @_run_options
 @click.option("--json", "as_json", is_flag=True, help="Print the batch summary as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def batch(directory, machine_path, outdir, jobs, pattern, fail_fast, force, dask_address, as_json, quiet, **kw):
+def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fast, force, dask_address, as_json,
+          quiet, **kw):
     """Run every toolpath below DIR, in parallel, and write OUTDIR/batch-summary.json.
 
     Each file is processed as by `feedopt run`, on its own: a failure or a crash is
@@ -368,7 +372,8 @@ def batch(directory, machine_path, outdir, jobs, pattern, fail_fast, force, dask
 
     \b
     Example:
-      feedopt batch samples/ -m configs/thesis-5axis-ac.yaml -o out/ --jobs 2
+      feedopt batch samples/ -m configs/thesis-5axis-ac.yaml -o out/ --jobs 2 \\
+          --machine-for 'planar_*=configs/thesis-2axis.yaml'
     """
     import time
 
@@ -383,9 +388,16 @@ def batch(directory, machine_path, outdir, jobs, pattern, fail_fast, force, dask
         if not files:
             raise FeedoptError(f"{directory}: no toolpath files found"
                                + (f" matching {pattern!r}" if pattern else ""))
-        if not Path(machine_path).is_file():
-            raise FeedoptError(f"{machine_path}: machine file not found")
-        tasks = B.plan(files, directory, outdir, machine_path, opts, force)
+        rules = []
+        for rule in machine_rules:
+            glob_, sep, mfile = rule.partition("=")
+            if not sep or not glob_ or not mfile:
+                raise click.BadParameter(f"{rule!r} is not GLOB=MACHINE", param_hint="--machine-for")
+            rules.append((glob_, mfile))
+        for mfile in [machine_path] + [m for _, m in rules]:
+            if not Path(mfile).is_file():
+                raise FeedoptError(f"{mfile}: machine file not found")
+        tasks = B.plan(files, directory, outdir, machine_path, opts, force, rules)
     except FeedoptError as exc:
         _fail(exc)
     n_jobs = jobs or os.cpu_count() or 1
