@@ -166,7 +166,8 @@ class _Ctx:
             if k not in allowed:
                 hint = difflib.get_close_matches(str(k), allowed, n=1, cutoff=0.5)
                 extra = f"; did you mean {hint[0]!r}?" if hint else f"; valid keys: {', '.join(allowed)}"
-                self.fail(node, k, f"unknown key {where + '.' if where else ''}{k}{extra}")
+                shown = k if isinstance(k, str) and k.isprintable() else repr(k)
+                self.fail(node, k, f"unknown key {where + '.' if where else ''}{shown}{extra}")
         for k in required:
             if k not in node:
                 self.fail(node, None, f"{where}: missing {k!r}")
@@ -304,6 +305,8 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
                 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in t)
                 or not t[0] < t[1]):
             ctx.fail(node, tkey, f"{where}.{tkey}: expected [min, max] with min < max, got {t!r}")
+        if not all(_finite(v) for v in t):
+            ctx.fail(node, tkey, f"{where}.{tkey}: the travel limits must be finite numbers within the float range")
         travel = (math.radians(t[0]), math.radians(t[1])) if rotary else (float(t[0]), float(t[1]))
 
     num = den = gain = None
@@ -319,7 +322,7 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
         Ki = ctx.number(pid, "Ki", where + ".pid", allow_zero=True)
         Kd = ctx.number(pid, "Kd", where + ".pid", allow_zero=True)
         num, den = servo.pid_closed_loop(Ka, Kt, rg, J, B, Kp, Ki, Kd)
-        if not servo.is_stable(den):
+        if not _stable(ctx, node, "pid", where, den):
             pls = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in servo.poles(den))
             ctx.fail(node, "pid", f"{where}: the closed loop is unstable (poles {pls}); "
                      "every pole needs a negative real part: check the gains and plant")
@@ -340,6 +343,28 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
                 None if den is None else tuple(float(v) for v in den), gain, travel)
 
 
+def _finite(v) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:  # an int beyond the float range
+        return False
+
+
+def _stable(ctx: _Ctx, node, key: str, where: str, den: np.ndarray) -> bool:
+    """Whether the loop's poles all lie left of the imaginary axis; coefficients whose
+    polynomial cannot be solved in floating point are an error of the file."""
+    try:
+        with np.errstate(all="ignore"):
+            poles = servo.poles(den)
+        ok = bool(np.all(np.isfinite(poles))) and poles.size == den.size - 1
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+        ok = False
+    if not ok:
+        ctx.fail(node, key, f"{where}: the closed loop's poles cannot be computed from these values "
+                 "(coefficients out of floating-point range?): check the plant, gains or polynomial")
+    return bool(np.all(poles.real < 0))
+
+
 def _parse_closed_loop(ctx: _Ctx, node, where: str) -> tuple[np.ndarray, np.ndarray]:
     """``closed_loop: {num, den}``: a proper, stable, continuous-time G(s) with G(0) close to 1."""
     w = where + ".closed_loop"
@@ -351,8 +376,8 @@ def _parse_closed_loop(ctx: _Ctx, node, where: str) -> tuple[np.ndarray, np.ndar
                 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)):
             ctx.fail(cl, k, f"{w}.{k}: expected a list of numbers (polynomial coefficients in s, "
                      f"highest power first), got {v!r}")
-        if not all(math.isfinite(c) for c in v):
-            ctx.fail(cl, k, f"{w}.{k}: coefficients must be finite, got {v!r}")
+        if not all(_finite(c) for c in v):
+            ctx.fail(cl, k, f"{w}.{k}: coefficients must be finite numbers within the float range")
         polys[k] = np.trim_zeros(np.array(v, dtype=float), "f")
     num, den = polys["num"], polys["den"]
     if den.size < 2:
@@ -360,7 +385,7 @@ def _parse_closed_loop(ctx: _Ctx, node, where: str) -> tuple[np.ndarray, np.ndar
     if num.size == 0 or num.size > den.size:
         ctx.fail(cl, "num", f"{w}.num: G(s) must be proper and nonzero (degree of num <= degree of den "
                  f"= {den.size - 1}), got {cl['num']!r}")
-    if not servo.is_stable(den):
+    if not _stable(ctx, cl, "den", w, den):
         pls = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in servo.poles(den))
         ctx.fail(cl, "den", f"{w}: G(s) is unstable (poles {pls}); every pole needs a negative real part")
     g0 = num[-1] / den[-1]

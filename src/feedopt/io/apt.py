@@ -408,10 +408,14 @@ class _AptReader:
             for word in ("RTRCTO", "RAPTO"):
                 if word in up and up.index(word) + 1 < len(up):
                     try:
-                        self.cycle_clear = float(st.args[up.index(word) + 1]) * self.scale
-                        break
+                        clear = float(st.args[up.index(word) + 1])
                     except ValueError:
-                        pass
+                        continue
+                    if not math.isfinite(clear):
+                        raise self.error(st.line, f"CYCLE {word} is {st.args[up.index(word) + 1]}: "
+                                         "the clearance must be a finite number")
+                    self.cycle_clear = clear * self.scale
+                    break
         self.keep(st)
 
 
@@ -472,11 +476,15 @@ def arc_points(start: np.ndarray, end: np.ndarray, centre: np.ndarray, axis: np.
         sweep = 2 * math.pi  # the endpoint is the start point: a full circle
     rmax = max(r0, r1)
     step = 2 * math.acos(1 - chord_tol_mm / rmax) if chord_tol_mm < rmax else math.pi
-    nseg = max(1, math.ceil(sweep / min(step, ARC_MAX_STEP_RAD)))
-    if nseg > ARC_MAX_CHORDS:
+    step = min(step, ARC_MAX_STEP_RAD)
+    # the step is 0 when chord_tol_mm / rmax is below the float resolution of 1
+    chords = sweep / step if step > 0 else math.inf
+    if not chords <= ARC_MAX_CHORDS:
+        shown = math.ceil(chords) if math.isfinite(chords) else "infinitely many"
         raise ValueError(f"radius {rmax:.6g} mm at chord tolerance {chord_tol_mm:g} mm needs "
-                         f"{nseg} chords (more than {ARC_MAX_CHORDS}); check the radius or "
+                         f"{shown} chords (more than {ARC_MAX_CHORDS}); check the radius or "
                          "loosen the tolerance")
+    nseg = max(1, math.ceil(chords))
     t = np.arange(1, nseg + 1) / nseg
     ang = sweep * t
     rad = r0 + (r1 - r0) * t

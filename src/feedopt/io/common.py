@@ -18,6 +18,8 @@ from ..toolpath import FEED, RAPID, START, Statement, Toolpath
 MAX_LINE_CHARS = 16384
 #: a tool vector whose length is off 1 by more than this is an error, below it is renormalised
 AXIS_LENGTH_TOL = 0.01
+#: largest coordinate magnitude accepted [mm]: beyond any machine, so a wrong number or unit
+MAX_COORD_MM = 1e9
 #: points closer than this (and with the same tool axis) are duplicates
 DUP_TOL_MM = 1e-9
 DUP_TOL_RAD = 1e-9
@@ -158,6 +160,21 @@ class PointBuilder:
         axes = np.asarray(self.axes, dtype=float) if self.axes else None
         if move[0] == FEED:
             move[0] = START
+        # Unit conversion (inch), inverse-time feeds and kinematics can overflow numbers that
+        # parsed as finite; an infinite point would also pass for a duplicate below.
+        with np.errstate(invalid="ignore"):
+            bad_p = ~(np.abs(P) <= MAX_COORD_MM).all(axis=1)
+        bad_o = ~np.isfinite(O).all(axis=1)
+        if bad_p.any() or bad_o.any():
+            k = int(np.argmax(bad_p | bad_o))
+            what = (f"point ({P[k, 0]:g}, {P[k, 1]:g}, {P[k, 2]:g}) mm is out of range: "
+                    f"coordinates must be finite and within +-{MAX_COORD_MM:g} mm") if bad_p[k] \
+                else f"tool axis ({O[k, 0]:g}, {O[k, 1]:g}, {O[k, 2]:g}) is not finite"
+            raise InputError(path, int(line[k]), f"{what} (check the number and its unit)")
+        if np.isinf(feed).any():
+            k = int(np.argmax(np.isinf(feed)))
+            raise InputError(path, int(line[k]), f"feed {feed[k]:g} mm/min is not finite "
+                             "(check the number and its unit)")
 
         dP = np.linalg.norm(np.diff(P, axis=0), axis=1)
         dO = np.arccos(np.clip(np.einsum("ij,ij->i", O[1:], O[:-1]), -1.0, 1.0))

@@ -250,6 +250,11 @@ def _headerless_layout(src: str, n: int, ncols: int, sep: str | None) -> _Layout
     return layout
 
 
+def _shown(label: str) -> str:
+    """A column name as messages show it: quoted if it has characters that break the line."""
+    return label if label.isprintable() else repr(label)
+
+
 def _add_row(builder: PointBuilder, layout: _Layout, n: int, s: str) -> None:
     """Parse one data row and append its CL point."""
     src = builder.path
@@ -260,7 +265,8 @@ def _add_row(builder: PointBuilder, layout: _Layout, n: int, s: str) -> None:
 
     def value(role: str) -> float:
         text = _number_text(fields[layout.index[role]], layout.sep)
-        return parse_float(text, src, n, f"column {layout.label[role]}") * layout.scale[role]
+        what = f"column {_shown(layout.label[role])}"
+        return parse_float(text, src, n, what) * layout.scale[role]
 
     P = (value("x"), value("y"), value("z"))
     O = check_axis((value("i"), value("j"), value("k")), src, n) if layout.has_orientation \
@@ -269,8 +275,8 @@ def _add_row(builder: PointBuilder, layout: _Layout, n: int, s: str) -> None:
     if "feed" in layout.index:
         feed = value("feed")
         if feed <= 0:
-            raise InputError(src, n, f"column {layout.label['feed']}: feed {feed:g} must be "
-                             "positive")
+            raise InputError(src, n, f"column {_shown(layout.label['feed'])}: feed {feed:g} must "
+                             "be positive")
     if not builder.P:
         feed = math.nan  # nothing arrives at the start point
     builder.add_point(P, O, FEED, feed, n)

@@ -180,6 +180,8 @@ def _bad_char_message(text: str, i: int) -> str:
 
 def _g_key(value: str, path: str, n: int) -> int:
     v = parse_float(value, path, n, f"word G{value}")
+    if not 0 <= v < 1e6:  # round(v * 10) overflows for v near the float maximum
+        raise InputError(path, n, f"unknown G code G{value}")
     key = round(v * 10)
     if abs(v * 10 - key) > 1e-6 or key < 0:
         raise InputError(path, n, f"unknown G code G{value}")
@@ -278,6 +280,9 @@ def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane:
     r0, r1 = float(np.hypot(*s_rel)), float(np.hypot(*e_rel))
     if r0 == 0.0 or r1 == 0.0:
         raise InputError(path, line, "arc radius is zero: start or end point is the centre")
+    if not (math.isfinite(r0) and math.isfinite(r1)):
+        # e.g. R99...9: the centre overflows, and the chord step below would be zero
+        raise InputError(path, line, "arc radius is too large: it overflows")
     if abs(r1 - r0) > max(ARC_RADIUS_ABS_TOL_MM, ARC_RADIUS_REL_TOL * r0):
         raise InputError(path, line, f"inconsistent arc: radius {r0:.6g} mm at the start but "
                          f"{r1:.6g} mm at the end")
@@ -294,10 +299,13 @@ def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane:
     r_max = max(r0, r1)
     step = 4.0 * math.asin(min(1.0, math.sqrt(chord_tol_mm / (2.0 * r_max))))
     step = min(step, MAX_ARC_STEP_RAD)
-    k = max(1, math.ceil(abs(sweep) / step))
-    if k > MAX_ARC_POINTS:
-        raise InputError(path, line, f"arc would need {k} segments at chord tolerance "
+    # a huge radius or turn count P makes the step 0 or the count inf
+    segments = abs(sweep) / step if step > 0 else math.inf
+    if not segments <= MAX_ARC_POINTS:
+        shown = math.ceil(segments) if math.isfinite(segments) else "infinitely many"
+        raise InputError(path, line, f"arc would need {shown} segments at chord tolerance "
                          f"{chord_tol_mm:g} mm (more than {MAX_ARC_POINTS})")
+    k = max(1, math.ceil(segments))
     t = np.arange(1, k + 1) / k
     ang = a0 + sweep * t
     rad = r0 + (r1 - r0) * t
@@ -762,9 +770,10 @@ class _Interpreter:
         inv = np.asarray(self.inv, dtype=float)
         arclen = np.asarray(self.arclen, dtype=float)
         chord = np.zeros(len(P))
-        chord[1:] = np.linalg.norm(np.diff(P, axis=0), axis=1)
-        length = np.where(np.isnan(arclen), chord, arclen)
-        return np.where(np.isnan(inv), feed, length * inv)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflows: refused by the builder
+            chord[1:] = np.linalg.norm(np.diff(P, axis=0), axis=1)
+            length = np.where(np.isnan(arclen), chord, arclen)
+            return np.where(np.isnan(inv), feed, length * inv)
 
 
 def _fmt(v: float) -> str:
