@@ -69,11 +69,18 @@ class PathSpline:
         h01, h11 = -2 * x ** 3 + 3 * x ** 2, x ** 3 - x ** 2
         u = np.clip(h00 * lo + h10 * m0 + h01 * hi + h11 * m1, lo, hi)
         tol = 1e-13 * max(self.breaks_u[-1] - self.breaks_u[0], 1.0)
+        active = np.arange(u.size)
         for _ in range(_NEWTON_ITERS):
-            speed = np.linalg.norm(self.pos(u, 1), axis=-1)
-            step = (self.arc_length(u) - s) / speed
-            u = np.clip(u - step, lo, hi)
-            if not step.size or np.abs(step).max() < tol:
+            ua = u[active]
+            d1 = self.pos(ua, 1)
+            speed = np.linalg.norm(d1, axis=-1)
+            step = (self.arc_length(ua) - s[active]) / speed
+            u[active] = np.clip(ua - step, lo[active], hi[active])
+            # Newton's error after this step is about |s''| / (2 s') step^2 (s' = |P_u|):
+            # points whose next step would fall below the tolerance are done.
+            curv = np.abs(np.einsum("ni,ni->n", d1, self.pos(ua, 2))) / speed ** 2
+            active = active[0.5 * curv * step ** 2 >= tol]
+            if not active.size:
                 break
         return u
 
