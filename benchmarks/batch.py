@@ -34,7 +34,7 @@ def main() -> None:
         rows = []
         for jobs in (1, 2):
             out = Path(d) / f"out{jobs}"
-            cmd = [sys.executable, "-m", "feedopt.cli", "batch", str(src), "-m", args.machine, "-o", str(out),
+            cmd = [sys.executable, "-m", "feedopt", "batch", str(src), "-m", args.machine, "-o", str(out),
                    "--jobs", str(jobs), "--json", "-q",
                    "--machine-for", f"planar_*={ROOT / 'configs' / 'thesis-2axis.yaml'}",
                    "--machine-for", f"linuxcnc_*={ROOT / 'configs' / 'linuxcnc-xyzbc-trt.yaml'}"] + (["--no-verify"] if args.no_verify else [])

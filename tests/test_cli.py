@@ -172,3 +172,11 @@ def test_same_inputs_give_byte_identical_files(tmp_path):
     stamped = json.loads((c / "planar_corners.summary.json").read_text())
     assert stamped["runtime_s"] > 0 and "stamp_utc" in stamped
     assert (c / "planar_corners.nc").read_bytes() == (a / "planar_corners.nc").read_bytes()
+
+
+def test_python_dash_m_feedopt():
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "feedopt", "--version"], capture_output=True, text=True)
+    assert p.returncode == 0 and "feedopt" in p.stdout
