@@ -124,3 +124,23 @@ def test_closest_orientation_between_table_samples():
     O_act = np.c_[np.sin(th_at) * np.cos(off), np.sin(off), np.cos(th_at) * np.cos(off)]
     ang = closest_orientation(path, O_act)
     np.testing.assert_allclose(ang, off, rtol=1e-4, atol=2e-7)
+
+
+def test_orientation_overshoot_past_the_end_is_not_contour_error():
+    # past the final tool axis, turning on by `over` is end overshoot; tilting out of the
+    # plane of the turn by `off` stays contour error (as for the tooltip past the end point)
+    from feedopt.simulate import closest_orientation
+
+    s = np.linspace(0.0, 2.0, 201)
+    th = 0.3 + 0.8 * s
+    path = fit_path(np.c_[s, 0 * s, 0 * s], np.c_[np.sin(th), 0 * th, np.cos(th)], tol_mm=None)
+    over = np.array([2e-4, 1e-3, 3e-3])
+    off = np.array([0.0, 5e-4, 1e-4])
+    th_end = th[-1] + over
+    O = np.c_[np.sin(th_end) * np.cos(off), np.sin(off), np.cos(th_end) * np.cos(off)]
+    ang, ov = closest_orientation(path, O, split_ends=True)
+    np.testing.assert_allclose(ang, off, atol=2e-6)
+    np.testing.assert_allclose(ov, over, rtol=2e-3)
+    # without the split the whole deviation counts
+    full = closest_orientation(path, O)
+    np.testing.assert_allclose(full, np.hypot(over, off), rtol=2e-3)

@@ -366,10 +366,16 @@ def guarantee(machine: Machine, scheds: list[Schedule], opts: RunOptions) -> dic
             rd = np.where(ver.grid_ratio_drive[k] > 1.005, ver.grid_ratio_drive[k], 0.0)
             bad = (rp > 1.0) | (ro > 1.0) | (rd > 1.0)
             if bad.any():
-                for ratio, scale, keep in ((rp, prob.geom.scale_position, 0.97),
-                                           (ro, prob.geom.scale_orientation, 0.97),
-                                           (rd, prob.geom.scale_drive, 0.995)):
-                    scale *= spread(np.where(ratio > 1.0, keep / np.maximum(ratio, 1e-12), 1.0), np.minimum)
+                pred = sc.predictions()
+                for ratio, scale, keep, name in ((rp, prob.geom.scale_position, 0.97, "contour_position"),
+                                                 (ro, prob.geom.scale_orientation, 0.97, "contour_orientation"),
+                                                 (rd, prob.geom.scale_drive, 0.995, None)):
+                    fac = keep / np.maximum(ratio, 1e-12)
+                    if name in pred:
+                        # Where the model predicts less than its limit, the limit must come down
+                        # to the prediction first, or the tightened limit would not bind at all.
+                        fac = fac * np.clip(pred[name], 0.1, 1.0)
+                    scale *= spread(np.where(ratio > 1.0, fac, 1.0), np.minimum)
                 coef, _ = restore(prob, sc.feed.coef)
                 only = _support_min(prob, (~bad).astype(float)) == 0.0
                 tightened += 1

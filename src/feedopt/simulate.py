@@ -38,6 +38,8 @@ class Simulation:
     q_act: np.ndarray
     drive_s: np.ndarray | None = None
     drive_samples: np.ndarray | None = None
+    #: the tool axis's overshoot past the end orientations (along its last turn), rad
+    overshoot_orientation_rad: np.ndarray | None = None
 
 
 def settling_time_s(machine: Machine) -> float:
@@ -100,8 +102,15 @@ def closest_points(path: PathSpline, X: np.ndarray, samples_per_mm: float = 50.0
     return s
 
 
-def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float = 50.0) -> np.ndarray:
-    """Angle [rad] from every tool axis in O (n, 3) to the closest reference tool axis."""
+def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float = 50.0,
+                        split_ends: bool = False):
+    """Angle [rad] from every tool axis in O (n, 3) to the closest reference tool axis.
+
+    With ``split_ends``, returns (contour, overshoot): where the closest reference axis is
+    that of an end of the path, only the part of the deviation normal to the direction in
+    which the tool axis turns there is contour error; the part along it is end overshoot
+    (the loops overshoot the final orientation as they do the end point).
+    """
     n = int(max(200, min(2_000_000, path.length_mm * samples_per_mm)))
     s_grid = np.linspace(0.0, path.length_mm, n)
     O_grid = path.orientation(s_grid)[0]
@@ -118,12 +127,27 @@ def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float =
         # g2 < 0 near a maximum of the dot product; elsewhere step halfway toward it
         step = np.where(g2 < 0, -g1 / np.where(g2 < 0, g2, -1.0), 0.0)
         s = np.clip(s + step, lo, hi)
-    O_ref = path.orientation(s)[0]
+    jet = path.orientation(s)
+    O_ref = jet[0]
     cross = np.linalg.norm(np.cross(O, O_ref), axis=1)
     ang = np.arctan2(cross, np.einsum("ni,ni->n", O, O_ref))
     # never worse than the table's own nearest axis
     chord = np.linalg.norm(O - O_grid[idx], axis=1)
-    return np.minimum(ang, 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
+    ang = np.minimum(ang, 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
+    if not split_ends:
+        return ang
+    at_end = (s <= 0.0) | (s >= path.length_mm)
+    over = np.zeros_like(ang)
+    if at_end.any():
+        turn = jet[1][at_end]
+        norm = np.linalg.norm(turn, axis=1, keepdims=True)
+        turn = np.where(norm > 1e-12, turn / np.maximum(norm, 1e-300), 0.0)
+        dev = O[at_end] - O_ref[at_end]
+        along = np.einsum("ni,ni->n", dev, turn)
+        normal = np.linalg.norm(dev - along[:, None] * turn, axis=1)
+        ang[at_end] = np.minimum(ang[at_end], 2.0 * np.arcsin(np.clip(normal / 2.0, 0.0, 1.0)))
+        over[at_end] = np.abs(along)
+    return ang, over
 
 
 def axes_table(machine: Machine, path: PathSpline, c_start=None, per_mm: float = 50.0):
@@ -180,9 +204,9 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
     overshoot = np.where(at_end, np.abs(along), 0.0)
     if kin.five_axis:
-        ori = closest_orientation(path, O_act)
+        ori, ori_over = closest_orientation(path, O_act, split_ends=True)
     else:
-        ori = np.zeros(t.size)
+        ori = ori_over = np.zeros(t.size)
     # drive signals of the sampled commands, by finite differences at the servo period
     ratios = {}
     qc = q_cmd[:-1]  # the last sample sits at the exact end time, off the period grid
@@ -198,7 +222,8 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             ratios[name] = np.zeros(qc.shape[1])
     # the sample a difference of order 3 is centred on
     drive_s = s_cmd[1: 1 + per_sample.size] if s_cmd.size > 1 else s_cmd[:1]
-    return Simulation(t, s_hold, s_ref, contour, ori, overshoot, ratios, q_hold, q_act, drive_s, per_sample)
+    return Simulation(t, s_hold, s_ref, contour, ori, overshoot, ratios, q_hold, q_act, drive_s, per_sample,
+                      ori_over)
 
 
 @dataclass
@@ -225,7 +250,7 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
                      ) -> Verification:
     """Simulate every scheduled segment and compare with the limits and the predictions."""
     sims, rp, ro, rd = [], [], [], []
-    worst = {"position": 0.0, "orientation": 0.0, "overshoot": 0.0}
+    worst = {"position": 0.0, "orientation": 0.0, "overshoot": 0.0, "overshoot_orientation": 0.0}
     drive = {"velocity": 0.0, "acceleration": 0.0, "jerk": 0.0}
     fid_max, fid_sq, fid_n, fid_where = 0.0, 0.0, 0, None
     s_off = 0.0
@@ -240,6 +265,9 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
         worst["position"] = max(worst["position"], float(sim.contour_mm.max()))
         worst["orientation"] = max(worst["orientation"], float(sim.orientation_rad.max()))
         worst["overshoot"] = max(worst["overshoot"], float(sim.overshoot_mm.max()))
+        if sim.overshoot_orientation_rad is not None:
+            worst["overshoot_orientation"] = max(worst["overshoot_orientation"],
+                                                 float(sim.overshoot_orientation_rad.max()))
         for k, v in sim.drive_ratio.items():
             drive[k] = max(drive[k], float(np.max(v)))
         # model fidelity: predicted (analytic) against simulated contour error along the path
@@ -266,6 +294,7 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
         "max_drive_ratio": max(drive.values()),
         "drive_ratio": drive,
         "end_overshoot_mm": worst["overshoot"],
+        "end_overshoot_orientation_rad": worst["overshoot_orientation"],
         "limits": {"contour_position_mm": machine.contour_position_mm,
                    "contour_orientation_rad": machine.contour_orientation_rad
                    if np.isfinite(machine.contour_orientation_rad) else None},
