@@ -477,3 +477,36 @@ def test_identify_warns_on_poor_excitation(tmp_path, machine):
     assert rep["axes"]["X"]["condition"] > idf.CONDITION_WARN
     quiet = invoke("identify", log, "-m", AC, "-q")
     assert quiet.exit_code == 0 and quiet.output == ""
+
+
+def test_band_fitted_machine_predicts_better_than_maclaurin(machine, validation):
+    # the machine's own G(s), fitted over the excitation band: on another trajectory its
+    # series predicts the simulated tracking error far better than the Maclaurin series
+    tv, rv, ev = validation
+    fitted = idf.band_fitted_machine(machine)
+    kx = fitted.axis("X").K
+    assert kx != machine.axis("X").K
+    err = rms(idf.predict_tracking(kx, tv, rv) - ev) / rms(ev)
+    assert err < SERIES_RATIO_MAX
+    assert rms(idf.predict_tracking(machine.axis("X").K, tv, rv) - ev) / rms(ev) > 3 * err
+    # identified K given in the file are kept as they are
+    import dataclasses
+
+    given = dataclasses.replace(machine, axes=tuple(dataclasses.replace(a, K_from_file=True)
+                                                    for a in machine.axes))
+    assert idf.band_fitted_machine(given).axis("X").K == machine.axis("X").K
+
+
+def test_run_with_fitted_tracking_model(tmp_path):
+    xy = str(Path(__file__).resolve().parents[1] / "configs" / "thesis-2axis.yaml")
+    sample = str(Path(__file__).resolve().parents[1] / "samples" / "planar_corners.csv")
+    out = {}
+    for model in ("maclaurin", "fitted"):
+        r = invoke("run", sample, "-m", xy, "-o", tmp_path / model, "--tracking-model", model, "--json", "-q")
+        assert r.exit_code == 0, r.output
+        out[model] = json.loads(r.stdout)
+    assert out["fitted"]["tracking"]["model"] == "fitted"
+    assert out["fitted"]["tracking"]["K"]["X"] != out["maclaurin"]["tracking"]["K"]["X"]
+    # less pessimistic, and still within the limits on the servo simulation
+    assert out["fitted"]["verified"]["ok"] and out["maclaurin"]["verified"]["ok"]
+    assert out["fitted"]["cycle_time_s"] < out["maclaurin"]["cycle_time_s"]

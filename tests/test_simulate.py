@@ -93,10 +93,14 @@ def test_verify_command(tmp_path):
                                   "-o", str(tmp_path), "-q"])
     assert r.exit_code == 0, r.output
     summ = tmp_path / "planar_corners.summary.json"
+    written = json.loads(summ.read_text())["verified"]
     r = CliRunner().invoke(main, ["verify", str(summ), "--json", "-q"])
     assert r.exit_code == 0, r.output
     ver = json.loads(r.stdout)
     assert ver["ok"] and ver["max_contour_position_mm"] <= 0.020
+    # verify simulates the schedule the program was written from (the guarantee loop's)
+    assert ver["max_contour_position_mm"] == pytest.approx(written["max_contour_position_mm"], rel=1e-9)
+    assert ver["max_drive_ratio"] == pytest.approx(written["max_drive_ratio"], rel=1e-9)
     assert json.loads(summ.read_text())["verified"]["max_drive_ratio"] == ver["max_drive_ratio"]
     # a stricter machine than the one it was made for: exit 1
     strict = tmp_path / "strict.yaml"
@@ -105,6 +109,14 @@ def test_verify_command(tmp_path):
     assert r.exit_code == 1
     r = CliRunner().invoke(main, ["verify", str(tmp_path / "nope.json")])
     assert r.exit_code == 1 and "no such summary" in r.output
+    # an input edited since the run: its summary no longer describes it
+    src = tmp_path / "part.csv"
+    src.write_text((ROOT / "samples" / "planar_corners.csv").read_text())
+    assert CliRunner().invoke(main, ["run", str(src), "-m", str(XY), "-o", str(tmp_path), "-q",
+                                     "--no-verify"]).exit_code == 0
+    src.write_text(src.read_text() + "\n")
+    r = CliRunner().invoke(main, ["verify", str(tmp_path / "part.summary.json"), "-q"])
+    assert r.exit_code == 1 and "changed since" in r.output
 
 
 def test_closest_orientation_between_table_samples():

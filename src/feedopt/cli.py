@@ -97,6 +97,11 @@ _RUN_OPTIONS = [
     click.option("--line-numbers/--no-line-numbers", default=False, show_default=True),
     click.option("--no-header", is_flag=True, help="Omit the header comment."),
     click.option("--no-comments", is_flag=True, help="Omit comments passed through from the input."),
+    click.option("--tracking-model", type=click.Choice(["maclaurin", "fitted"]), default="maclaurin",
+                 show_default=True,
+                 help="K1..K3 of the analytic contour model: the series of each G(s) at s = 0, or fitted "
+                      "over the band of a sweep simulated through G(s) (less pessimistic; the servo "
+                      "simulation still has the last word)."),
     click.option("--stamp", is_flag=True,
                  help="Write the run time and a UTC time stamp into the summary (otherwise the same "
                       "inputs and options give byte-identical files)."),

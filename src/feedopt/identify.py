@@ -927,3 +927,30 @@ def report(log: ServoLog, results, machine, output: str | None = None) -> dict:
     return {"log": log.source, "feedopt_version": __version__, "samples": int(log.t_s.size),
             "sample_period_s": log.sample_period_s, "axes": axes, "output": output,
             "warnings": [w for res in results for w in res.warnings]}
+
+
+def band_fitted_machine(machine, period_s: float = 1e-3, rest_s: float = 1.0):
+    r"""The machine with K1..K3 fitted over the band the loops are used in, not at s = 0.
+
+    For every axis whose K come from its G(s) (not from the file's ``tracking``), the
+    excitation sweep of :func:`excitation` is run through the ZOH discretisation of G(s) at
+    ``period_s`` and :func:`fit_tracking` fits :math:`e = K_1 \dot r + K_2 \ddot r + K_3 \dddot r`
+    to it: what ``feedopt excite`` + ``feedopt identify`` would give on a machine that
+    behaves as its file says. The Maclaurin series of G converges only below the loops' slow
+    pole (MODEL.md section 3); the fitted series predicts the error of other trajectories
+    several times better (``benchmarks/identify.py``).
+    """
+    from dataclasses import replace
+
+    axes = []
+    for ax in machine.axes:
+        if ax.num is None or ax.K_from_file:
+            axes.append(ax)
+            continue
+        exc = excitation(machine, axes=[ax.name], block_period_s=period_s)
+        j = machine.axis_names.index(ax.name)
+        r = np.concatenate([exc.q[:, j], np.full(int(round(rest_s / period_s)), exc.q[-1, j])])
+        y = closed_loop_response(ax.num, ax.den, r, period_s)
+        fit = fit_tracking(np.arange(r.size) * period_s, r, y)
+        axes.append(replace(ax, K=tuple(float(k) for k in fit.K)))
+    return replace(machine, axes=tuple(axes))

@@ -63,6 +63,8 @@ class Axis:
     den: tuple[float, ...] | None = None
     gain: float | None = None
     travel: tuple[float, float] | None = None
+    #: K came from the file's ``tracking`` (identified) rather than from G(s)
+    K_from_file: bool = False
 
     @property
     def unit(self) -> str:
@@ -340,7 +342,7 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
         ctx.fail(node, None, f"{where}: needs a servo model: plant + pid, closed_loop (num, den), "
                  "or tracking (K1, K2, K3)")
     return Axis(name, rotary, limits, K, None if num is None else tuple(float(v) for v in num),
-                None if den is None else tuple(float(v) for v in den), gain, travel)
+                None if den is None else tuple(float(v) for v in den), gain, travel, "tracking" in node)
 
 
 def _finite(v) -> bool:

@@ -199,6 +199,9 @@ class RunOptions:
     verify: bool = True
     verify_rounds: int = 6
     end_overshoot_limit_mm: float | None = None
+    #: "maclaurin": K1..K3 from the series of each G(s) at s = 0 (MODEL.md); "fitted": fitted
+    #: over the band of an excitation simulated through G(s) (see identify.band_fitted_machine)
+    tracking_model: str = "maclaurin"
     #: put the run's wall time (``runtime_s``) and a UTC time stamp into the written summary;
     #: without it, the same inputs and options give byte-identical files
     stamp: bool = False
@@ -433,6 +436,10 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     """Read, fit, schedule and block a toolpath; nothing is written."""
     t0 = time.perf_counter()
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp)
+    if opts.tracking_model == "fitted":
+        from .identify import band_fitted_machine
+
+        machine = band_fitted_machine(machine)
     segs = fit_segments(tp, machine, smoothing_mm=opts.smoothing_mm,
                         corner_angle_deg=opts.corner_angle_deg)
     kin = machine.kinematics
@@ -489,6 +496,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                 f"the servo simulation still exceeds a limit after {verified['rounds']} rounds of the "
                 f"guarantee loop (contour {verified['max_contour_position_mm'] * 1000:.2f} um, "
                 f"drive ratio {verified['max_drive_ratio']:.3f}); see summary.verified")
+    summary["tracking"] = {"model": opts.tracking_model,
+                           "K": {a.name: list(a.K) for a in machine.axes}}
     summary["options"] = _options_dict(opts)
     summary["runtime_s"] = time.perf_counter() - t0
     return Result(tp, machine, segs, scheds, blocks, reports, events, summary, tcp_out, inverse_time)
@@ -560,9 +569,17 @@ def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
         if key not in summary:
             raise InputError(str(p), None, f"not a feedopt summary: no {key!r}")
     opts = _options_from(summary.get("options"))
-    from dataclasses import replace
-
-    res = compute(summary["input"], summary["machine"], replace(opts, verify=False))
+    stored = summary.get("content_hash")
+    if stored and content_hash(summary["input"], summary["machine"], opts) != stored:
+        raise InputError(str(p), None, f"{summary['input']} or {summary['machine']} changed since this "
+                         "summary was written: run feedopt run again")
+    # The same inputs and options give the same schedule: the one the program was written from
+    # (with its guarantee rounds, if it had them).
+    res = compute(summary["input"], summary["machine"], opts)
+    if abs(res.summary["cycle_time_s"] - summary.get("cycle_time_s", res.summary["cycle_time_s"])) > 1e-9 * max(
+            1.0, res.summary["cycle_time_s"]):
+        raise InputError(str(p), None, "the schedule re-created from this summary differs from the one it "
+                         "describes (another feedopt version?): run feedopt run again")
     machine = load_machine(machine_path) if machine_path else res.machine
     limit = end_overshoot_limit_mm if end_overshoot_limit_mm is not None else opts.end_overshoot_limit_mm
     ver = verify_schedules(machine, res.schedules, limit)
