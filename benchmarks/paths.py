@@ -16,6 +16,21 @@ def sinuous_5axis(n_points: int, spacing_mm: float = 0.5) -> tuple[np.ndarray, n
     return P, O
 
 
+def wound_5axis(n_points: int, spacing_mm: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """A long finishing pass that stays on the part, as real long programs do: round a
+    60 mm hub, rising 0.4 mm a turn, with a sinuous flank and the tool tilt swinging 10-30 deg
+    in a frame that turns with the pass (so C turns with it and A works too)."""
+    t = np.arange(n_points) * spacing_mm
+    R = 60.0
+    phi = t / R
+    r = R + 3.0 * np.sin(2 * np.pi * t / 37.0)
+    P = np.c_[r * np.cos(phi), r * np.sin(phi), 0.4 * phi / (2 * np.pi) + 2.0 * np.sin(2 * np.pi * t / 53.0)]
+    tilt = np.radians(20.0 + 10.0 * np.sin(2 * np.pi * t / 41.0))
+    az = phi + np.radians(30.0 * np.sin(2 * np.pi * t / 97.0))
+    O = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
+    return P, O
+
+
 def write_csv(path: Path, P: np.ndarray, O: np.ndarray, feed_mm_min: float = 3000.0) -> Path:
     rows = ["x,y,z,i,j,k,feed_mm_min"] + [
         f"{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{o[0]:.9f},{o[1]:.9f},{o[2]:.9f},{feed_mm_min:g}"

@@ -18,7 +18,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from paths import sinuous_5axis, write_csv  # noqa: E402
+from paths import sinuous_5axis, wound_5axis, write_csv  # noqa: E402
 from reference import time_optimal_bound, uniform_slow  # noqa: E402
 
 from feedopt.machine import load_machine  # noqa: E402
@@ -54,22 +54,26 @@ def sample_table() -> None:
 
 def scaling_table() -> None:
     print("## Runtime of `feedopt run --no-verify` (read, fit, optimise, block, write) on synthetic 5-axis paths")
-    print(f"{'points':>7} {'length mm':>10} {'coef':>6} {'total s':>8} {'optimise s':>10} {'per 1k pts':>10} "
-          f"{'T s':>9} {'T_bound s':>9} {'above':>7}")
+    print("sinuous: a straight-ahead sweep, so the part reaches n x 0.5 mm from the C axis (long paths get "
+          "ever more blocks); wound: the same length wound round a 60 mm hub, as long programs on one part are")
+    print(f"{'path':8} {'points':>7} {'length mm':>10} {'coef':>6} {'blocks':>7} {'total s':>8} {'optimise s':>10} "
+          f"{'per 1k pts':>10} {'T s':>9} {'T_bound s':>9} {'above':>7}")
     m = ROOT / "configs" / "thesis-5axis-ac.yaml"
     with tempfile.TemporaryDirectory() as d:
-        for n in (1000, 2000, 4000, 16000):
-            P, O = sinuous_5axis(n)
-            src = write_csv(Path(d) / f"sin{n}.csv", P, O)
-            t0 = time.perf_counter()
-            s = run(src, m, Path(d) / "out", RunOptions(verify=False))
-            total = time.perf_counter() - t0
-            res = compute(src, m, RunOptions(verify=False))
-            sc = res.schedules[0]
-            opt_s = sc.problem.stats.get("seconds", float("nan"))
-            bound = time_optimal_bound(sc.problem)
-            print(f"{n:7d} {s['length_mm']:10.1f} {sc.problem.n_coef:6d} {total:8.2f} {opt_s:10.2f} "
-                  f"{total / n * 1000:10.2f} {s['cycle_time_s']:9.3f} {bound:9.3f} {s['cycle_time_s'] / bound - 1:7.1%}")
+        for name, make in (("sinuous", sinuous_5axis), ("wound", wound_5axis)):
+            for n in (1000, 2000, 4000, 16000):
+                P, O = make(n)
+                src = write_csv(Path(d) / f"{name}{n}.csv", P, O)
+                t0 = time.perf_counter()
+                s = run(src, m, Path(d) / "out", RunOptions(verify=False))
+                total = time.perf_counter() - t0
+                res = compute(src, m, RunOptions(verify=False))
+                sc = res.schedules[0]
+                opt_s = sc.problem.stats.get("seconds", float("nan"))
+                bound = sum(time_optimal_bound(c.problem) for c in res.schedules)
+                print(f"{name:8} {n:7d} {s['length_mm']:10.1f} {sc.problem.n_coef:6d} {s['blocks']:7d} {total:8.2f} "
+                      f"{opt_s:10.2f} {total / n * 1000:10.2f} {s['cycle_time_s']:9.3f} {bound:9.3f} "
+                      f"{s['cycle_time_s'] / bound - 1:7.1%}")
     print()
 
 
@@ -91,6 +95,32 @@ def finite_difference_table() -> None:
                 rep = s["predicted"]["max_ratio"][f"axis.{kind}"]
                 print(f"{sample:22} {'axis.' + kind:13} {rep:9.4f} {r:9.4f} {r / rep - 1:7.2%}")
     print()
+
+
+def tracking_model_table(shared: bool) -> None:
+    print("## --tracking-model fitted (K1..K3 fitted over a simulated sweep) against the Maclaurin default, "
+          "with the guarantee loop")
+    print(f"{'file':48} {'model':9} {'T_unverified s':>14} {'T_bound s':>9} {'above':>7} {'T_verified s':>12} "
+          f"{'contour um':>10} {'orient mrad':>11} {'drive':>6} {'ok':>3} {'runtime s':>9}")
+    cases = [(ROOT / "samples" / f, ROOT / "configs" / m) for f, m, _ in SAMPLES]
+    data = ROOT.parent / "shared" / "data"
+    if shared and data.is_dir():
+        cases += [(data / "ijms2021_fan_shaped_5axis_toolposes.csv", ROOT / "configs" / "thesis-5axis-ac.yaml"),
+                  (data / "aamorim_telemecanique_tilt_support1_3plus2.apt", ROOT / "configs" / "thesis-5axis-ac.yaml"),
+                  (data / "linuxcnc_boat_xyzbc_trt.ngc", ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")]
+    for src, mach in cases:
+        for model in ("maclaurin", "fitted"):
+            t0 = time.perf_counter()
+            res = compute(src, mach, RunOptions(tracking_model=model))
+            rt = time.perf_counter() - t0
+            v = res.summary["verified"]
+            bound = sum(time_optimal_bound(sc.problem) for sc in res.schedules)
+            print(f"{src.name:48} {model:9} {v['cycle_time_unverified_s']:14.3f} {bound:9.3f} "
+                  f"{v['cycle_time_unverified_s'] / bound - 1:7.1%} {res.summary['cycle_time_s']:12.3f} "
+                  f"{v['max_contour_position_mm'] * 1000:10.2f} {v['max_contour_orientation_rad'] * 1000:11.4f} "
+                  f"{v['max_drive_ratio']:6.3f} {'yes' if v['ok'] else 'NO':>3} {rt:9.1f}")
+    print("T_bound: as above, with the model's own K1..K3 in the contour cap and the machine file's limits "
+          "(compare it with T_unverified, made under the same limits).\n")
 
 
 def verification_table(shared: bool) -> None:
@@ -165,6 +195,7 @@ def main() -> None:
     if not a.skip_scaling:
         scaling_table()
     verification_table(a.shared)
+    tracking_model_table(a.shared)
     compare_table()
     if a.shared:
         shared_table()
