@@ -295,9 +295,11 @@ def inspect(input_path, machine_path, fmt, tcp, as_json, quiet):
 @_input_options
 @click.option("--plot", "png", type=click.Path(dir_okay=False), default=None,
               help="Write feed and contour error against s as a PNG (needs feedopt[plot]).")
+@click.option("--tracking-model", type=click.Choice(["maclaurin", "fitted"]), default="maclaurin",
+              show_default=True, help="K1..K3 of the optimised case's analytic model (as for run).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def compare(input_path, machine_path, fmt, tcp, png, as_json, quiet):
+def compare(input_path, machine_path, fmt, tcp, png, tracking_model, as_json, quiet):
     """Compare uniform fast, uniform slow and optimised feeds on the servo simulation.
 
     Uniform fast runs at the programmed feed (or the tangential limit), uniform slow at the
@@ -314,7 +316,7 @@ def compare(input_path, machine_path, fmt, tcp, png, as_json, quiet):
     from .pipeline import RunOptions
 
     try:
-        res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp))
+        res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp, tracking_model=tracking_model))
     except FeedoptError as exc:
         _fail(exc)
     plotted = plot(res, Path(png)) if png else None
