@@ -377,10 +377,12 @@ def guarantee(machine: Machine, scheds: list[Schedule], opts: RunOptions) -> dic
                     if name in pred:
                         # Where the model predicts less than its limit, the limit must come down
                         # to the prediction first, or the tightened limit would not bind at all.
-                        fac = fac * np.clip(pred[name], 0.1, 1.0)
+                        fac = fac * np.clip(pred[name], 0.5, 1.0)
                     scale *= spread(np.where(ratio > 1.0, fac, 1.0), np.minimum)
                 coef, _ = restore(prob, sc.feed.coef)
-                only = _support_min(prob, (~bad).astype(float)) == 0.0
+                # re-optimise the windows around the violations and wherever the repair had
+                # to lower the feed (its last resort scales the whole segment down)
+                only = (_support_min(prob, (~bad).astype(float)) == 0.0) | (coef < sc.feed.coef * (1 - 1e-9))
                 tightened += 1
             elif ok:
                 pred = sc.predictions()
