@@ -510,3 +510,12 @@ def test_run_with_fitted_tracking_model(tmp_path):
     # less pessimistic, and still within the limits on the servo simulation
     assert out["fitted"]["verified"]["ok"] and out["maclaurin"]["verified"]["ok"]
     assert out["fitted"]["cycle_time_s"] < out["maclaurin"]["cycle_time_s"]
+
+
+def test_band_fitted_machine_with_travel_and_low_jerk():
+    # B travels [-110, 0] deg and the jerk limits are low: the internal sweep has to start
+    # inside the travel and must not be rounded like NC words
+    m = load_machine(Path(__file__).resolve().parents[1] / "configs" / "linuxcnc-xyzbc-trt.yaml")
+    fitted = idf.band_fitted_machine(m)
+    for a, b in zip(m.axes, fitted.axes):
+        assert a.K != b.K and b.K[1] > 0

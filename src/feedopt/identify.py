@@ -947,7 +947,9 @@ def band_fitted_machine(machine, period_s: float = 1e-3, rest_s: float = 1.0):
         if ax.num is None or ax.K_from_file:
             axes.append(ax)
             continue
-        exc = excitation(machine, axes=[ax.name], block_period_s=period_s)
+        # nothing is written here: samples unrounded (12 decimals), the sweep in mid-travel
+        start = {a.name: 0.5 * (a.travel[0] + a.travel[1]) for a in machine.axes if a.travel is not None}
+        exc = excitation(machine, axes=[ax.name], block_period_s=period_s, axis_precision=12, start=start)
         j = machine.axis_names.index(ax.name)
         r = np.concatenate([exc.q[:, j], np.full(int(round(rest_s / period_s)), exc.q[-1, j])])
         y = closed_loop_response(ax.num, ax.den, r, period_s)
