@@ -97,17 +97,23 @@ def finite_difference_table() -> None:
     print()
 
 
+def shared_cases(shared: bool) -> list:
+    """The public toolpaths beside the repository, each with its machine (none when absent)."""
+    data = ROOT.parent / "shared" / "data"
+    if not (shared and data.is_dir()):
+        return []
+    return [(data / "ijms2021_fan_shaped_5axis_toolposes.csv", ROOT / "configs" / "thesis-5axis-ac.yaml"),
+            (data / "aamorim_telemecanique_tilt_support1_3plus2.apt", ROOT / "configs" / "thesis-5axis-ac.yaml"),
+            (data / "linuxcnc_boat_xyzbc_trt.ngc", ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")]
+
+
 def tracking_model_table(shared: bool) -> None:
     print("## --tracking-model fitted (K1..K3 fitted over a simulated sweep) against the Maclaurin default, "
           "with the guarantee loop")
     print(f"{'file':48} {'model':9} {'T_unverified s':>14} {'T_bound s':>9} {'above':>7} {'T_verified s':>12} "
           f"{'contour um':>10} {'orient mrad':>11} {'drive':>6} {'ok':>3} {'runtime s':>9}")
     cases = [(ROOT / "samples" / f, ROOT / "configs" / m) for f, m, _ in SAMPLES]
-    data = ROOT.parent / "shared" / "data"
-    if shared and data.is_dir():
-        cases += [(data / "ijms2021_fan_shaped_5axis_toolposes.csv", ROOT / "configs" / "thesis-5axis-ac.yaml"),
-                  (data / "aamorim_telemecanique_tilt_support1_3plus2.apt", ROOT / "configs" / "thesis-5axis-ac.yaml"),
-                  (data / "linuxcnc_boat_xyzbc_trt.ngc", ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")]
+    cases += shared_cases(shared)
     for src, mach in cases:
         for model in ("maclaurin", "fitted"):
             t0 = time.perf_counter()
@@ -131,11 +137,7 @@ def verification_table(shared: bool) -> None:
     cases += [(ROOT / "samples" / "planar_corners.ngc", ROOT / "configs" / "thesis-2axis.yaml"),
               (ROOT / "samples" / "ac5_blade.ngc", ROOT / "configs" / "thesis-5axis-ac.yaml"),
               (ROOT / "samples" / "ac5_blade.apt", ROOT / "configs" / "thesis-5axis-ac.yaml")]
-    data = ROOT.parent / "shared" / "data"
-    if shared and data.is_dir():
-        cases += [(data / "ijms2021_fan_shaped_5axis_toolposes.csv", ROOT / "configs" / "thesis-5axis-ac.yaml"),
-                  (data / "aamorim_telemecanique_tilt_support1_3plus2.apt", ROOT / "configs" / "thesis-5axis-ac.yaml"),
-                  (data / "linuxcnc_boat_xyzbc_trt.ngc", ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")]
+    cases += shared_cases(shared)
     for src, mach in cases:
         t0 = time.perf_counter()
         res = compute(src, mach)

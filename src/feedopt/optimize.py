@@ -399,20 +399,23 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         step = 1.0
         trial = coef.copy()
         trial[lo:hi] = np.maximum(c + res.x, 0.0)
-        broken = (win.pointwise(trial) > 1.0) & ~forced
+        pointwise = win.pointwise(trial)
+        broken = (pointwise > 1.0) & ~forced
         if broken.any():
             # the LP did not see these points' rows: add them and solve again
             forced |= broken
             continue
+        worst = float(pointwise.max())
         for _ in range(4):  # backtrack until the true constraints hold
-            trial = coef.copy()
-            trial[lo:hi] = np.maximum(c + step * res.x, 0.0)
-            if win.worst(trial) <= 1.0:
+            if worst <= 1.0:
                 T_new, grad_new = win.time(trial)
                 if T_new < T:
                     accepted = True
                 break
             step *= 0.5
+            trial = coef.copy()
+            trial[lo:hi] = np.maximum(c + step * res.x, 0.0)
+            worst = win.worst(trial)
         if accepted:
             gain = (T - T_new) / max(T, 1e-300)
             coef, T, grad = trial, T_new, grad_new
