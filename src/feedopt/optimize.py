@@ -406,11 +406,13 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             forced |= broken
             continue
         worst = float(pointwise.max())
-        for _ in range(4):  # backtrack until the true constraints hold
+        for attempt in range(4):  # backtrack until the true constraints hold
             if worst <= 1.0:
                 T_new, grad_new = win.time(trial)
                 if T_new < T:
                     accepted = True
+                break
+            if attempt == 3:
                 break
             step *= 0.5
             trial = coef.copy()
