@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from feedopt.feed import constant_feed_law
-from feedopt.optimize import Problem
+from feedopt.optimize import Problem, contour_feed_cap
 
 
 def uniform_slow(prob: Problem) -> tuple[float, float]:
@@ -26,28 +26,7 @@ def uniform_slow(prob: Problem) -> tuple[float, float]:
 
 def velocity_cap_contour_only(prob: Problem) -> np.ndarray:
     """Pointwise largest constant feed with predicted contour errors within the limits."""
-    g, m = prob.geom, prob.machine
-    K = m.K_matrix
-    cap = np.full(g.s.shape, m.tangential.vmax)
-    for c in prob.constraints:
-        if not c.family.startswith("contour_"):
-            continue
-        J, d = (g.JP, g.tangent) if c.kind == "position" else (g.JO, g.turn)
-
-        def eps(f):
-            e = np.einsum("nik,nk->ni", J, K[:, 0] * g.q1 * f[:, None] + K[:, 1] * g.q2 * f[:, None] ** 2
-                          + K[:, 2] * g.q3 * f[:, None] ** 3)
-            e = e - np.einsum("ni,ni->n", e, d)[:, None] * d
-            return np.linalg.norm(e, axis=1)
-
-        lo, hi = np.zeros_like(cap), cap.copy()
-        ok = eps(hi) <= c.limit
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            good = eps(mid) <= c.limit
-            lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
-        cap = np.where(ok, cap, lo)
-    return cap
+    return contour_feed_cap(prob, np.full(prob.geom.s.shape, prob.machine.tangential.vmax))
 
 
 def time_optimal_bound(prob: Problem) -> float:

@@ -27,14 +27,22 @@ from feedopt.pipeline import RunOptions, compute, run  # noqa: E402
 SAMPLES = [("planar_corners.csv", "thesis-2axis.yaml", 0.37), ("ac5_blade.csv", "thesis-5axis-ac.yaml", 0.25)]
 
 
+#: (sample, machine, the thesis's target saving against uniform slow, contour model or None for
+#: the machine file's: the thesis 2-axis file names Dong's two-axis model, as chapter 3 uses it)
+SAMPLE_RUNS = [("planar_corners.csv", "thesis-2axis.yaml", 0.37, None),
+               ("planar_corners.csv", "thesis-2axis.yaml", 0.37, "series"),
+               ("ac5_blade.csv", "thesis-5axis-ac.yaml", 0.25, None)]
+
+
 def sample_table() -> None:
     print("## Cycle time against the thesis's uniform-slow case and the time-optimal bound "
           "(analytic model, --no-verify)")
-    print(f"{'sample':22} {'T_opt s':>8} {'F_slow mm/s':>11} {'T_slow s':>9} {'shorter':>8} {'target':>7} "
-          f"{'T_bound s':>9} {'above':>7} {'max ratio':>9} {'runtime s':>9}")
-    for sample, machine, target in SAMPLES:
+    print(f"{'sample':22} {'model':8} {'T_opt s':>8} {'F_slow mm/s':>11} {'T_slow s':>9} {'shorter':>8} "
+          f"{'target':>7} {'T_bound s':>9} {'above':>7} {'max ratio':>12} {'runtime s':>9}")
+    for sample, machine, target, model in SAMPLE_RUNS:
         t0 = time.perf_counter()
-        res = compute(ROOT / "samples" / sample, ROOT / "configs" / machine, RunOptions(verify=False))
+        res = compute(ROOT / "samples" / sample, ROOT / "configs" / machine,
+                      RunOptions(verify=False, contour_model=model))
         rt = time.perf_counter() - t0
         T = res.summary["cycle_time_s"]
         F_slow = T_slow = bound = 0.0
@@ -43,13 +51,15 @@ def sample_table() -> None:
             F_slow, T_slow = F, T_slow + Ts
             bound += time_optimal_bound(sc.problem)
         mr = max(res.summary["predicted"]["max_ratio"].values())
-        print(f"{sample:22} {T:8.3f} {F_slow:11.2f} {T_slow:9.3f} {1 - T / T_slow:8.1%} {target:7.0%} "
-              f"{bound:9.3f} {T / bound - 1:7.1%} {mr:9.4f} {rt:9.2f}")
-    print("T_slow: the largest constant feed whose predicted contour error (quasi-static, K1..K3) "
+        print(f"{sample:22} {res.summary['contour_model']:8} {T:8.3f} {F_slow:11.2f} {T_slow:9.3f} "
+              f"{1 - T / T_slow:8.1%} {target:7.0%} {bound:9.3f} {T / bound - 1:7.1%} {mr:12.9f} {rt:9.2f}")
+    print("model: the analytic contour model, series = K1..K3 through the Jacobians (MODEL.md section 4), "
+          "two-axis = Dong's steady circle R |1 - |G(j f/R)|| (thesis chapter 3).")
+    print("T_slow: the largest constant feed whose predicted contour error (that model, at constant feed) "
           "stays within the limit, with an S-curve start and stop.")
     print("T_bound: forward/backward pass over g = f^2 on the optimizer's grid under the tangential and "
-          "axis velocity and acceleration limits and the contour-implied velocity cap; jerk and the "
-          "dynamic part of the predicted contour error can only add to it.\n")
+          "axis velocity and acceleration limits and the contour-implied velocity cap (the same model at "
+          "constant feed); jerk and the feed-derivative terms of the series model can only add to it.\n")
 
 
 def scaling_table() -> None:
@@ -108,16 +118,20 @@ def shared_cases(shared: bool) -> list:
 
 
 def tracking_model_table(shared: bool) -> None:
-    print("## --tracking-model fitted (K1..K3 fitted over a simulated sweep) against the Maclaurin default, "
-          "with the guarantee loop")
+    print("## Analytic models with the guarantee loop: series K1..K3 from the Maclaurin expansion, series "
+          "with --tracking-model fitted (over a simulated sweep), and (xy/xyz) --contour-model two-axis")
     print(f"{'file':48} {'model':9} {'T_unverified s':>14} {'T_bound s':>9} {'above':>7} {'T_verified s':>12} "
           f"{'contour um':>10} {'orient mrad':>11} {'drive':>6} {'ok':>3} {'runtime s':>9}")
     cases = [(ROOT / "samples" / f, ROOT / "configs" / m) for f, m, _ in SAMPLES]
     cases += shared_cases(shared)
     for src, mach in cases:
-        for model in ("maclaurin", "fitted"):
+        planar = load_machine(mach).kinematics.kind in ("xy", "xyz")
+        runs = [("maclaurin", "series"), ("fitted", "series")] + ([("maclaurin", "two-axis")] if planar else [])
+        for model, contour in runs:
             t0 = time.perf_counter()
-            res = compute(src, mach, RunOptions(tracking_model=model))
+            res = compute(src, mach, RunOptions(tracking_model=model, contour_model=contour))
+            if contour == "two-axis":
+                model = "two-axis"
             rt = time.perf_counter() - t0
             v = res.summary["verified"]
             bound = sum(time_optimal_bound(sc.problem) for sc in res.schedules)

@@ -18,3 +18,4 @@ axes:
 tangential: {vmax: 50, amax: 2500, jmax: 50000}                       # Table 3.3b
 contour:
   position_mm: 0.020      # Table 3.3b: 20 um
+  model: two-axis         # section 3.3: Dong's steady-circle model R (1 - |G(j f/R)|)

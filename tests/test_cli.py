@@ -124,10 +124,19 @@ def test_compare_json():
     assert slow["feed_mm_s"] < fast["feed_mm_s"]
     assert opt["cycle_time_s"] < slow["cycle_time_s"]
     assert opt["max_contour_position_mm"] <= 0.020
-    # the band-fitted model: the optimised case closes most of the gap to the fast one
-    r = invoke("compare", SAMPLES / "planar_corners.ngc", "-m", XY, "--json", "-q", "--tracking-model", "fitted")
-    fitted = {c["case"]: c for c in json.loads(r.stdout)["cases"]}["optimized"]
-    assert fitted["ok"] and fitted["cycle_time_s"] < opt["cycle_time_s"]
+    # the thesis 2-axis file runs Dong's two-axis model: the optimised case closes most of the
+    # gap to the fast one; so does the series model with K1..K3 fitted over the band
+    assert opt["cycle_time_s"] < 1.2 * fast["cycle_time_s"]
+
+    def optimized(*extra):
+        r = invoke("compare", SAMPLES / "planar_corners.ngc", "-m", XY, "--json", "-q", *extra)
+        assert r.exit_code == 0, r.output
+        return {c["case"]: c for c in json.loads(r.stdout)["cases"]}["optimized"]
+
+    series = optimized("--contour-model", "series")
+    fitted = optimized("--contour-model", "series", "--tracking-model", "fitted")
+    assert series["ok"] and fitted["ok"] and fitted["cycle_time_s"] < series["cycle_time_s"]
+    assert opt["cycle_time_s"] < series["cycle_time_s"]
     assert fitted["cycle_time_s"] < 1.2 * fast["cycle_time_s"]
 
 

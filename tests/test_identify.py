@@ -502,7 +502,8 @@ def test_run_with_fitted_tracking_model(tmp_path):
     sample = str(Path(__file__).resolve().parents[1] / "samples" / "planar_corners.csv")
     out = {}
     for model in ("maclaurin", "fitted"):
-        r = invoke("run", sample, "-m", xy, "-o", tmp_path / model, "--tracking-model", model, "--json", "-q")
+        r = invoke("run", sample, "-m", xy, "-o", tmp_path / model, "--tracking-model", model,
+                   "--contour-model", "series", "--json", "-q")
         assert r.exit_code == 0, r.output
         out[model] = json.loads(r.stdout)
     assert out["fitted"]["tracking"]["model"] == "fitted"

@@ -10,6 +10,7 @@ from scipy import integrate
 from feedopt.feed import FeedSpline, feed_knots, feed_time_law, scurve_ramp
 from feedopt.machine import parse_machine
 from feedopt.optimize import optimize_segment
+from feedopt.schedule import feed_cap_function
 from feedopt.path import fit_path
 from feedopt.pipeline import RunOptions, run
 
@@ -56,7 +57,8 @@ def test_circle_contour_limited_feed():
 def test_programmed_feed_caps():
     m = xyz_machine()
     path = fit_path(np.c_[np.linspace(0, 60, 7), np.zeros(7), np.zeros(7)])
-    cap = lambda s: np.where(s < 30, 10.0, 40.0)  # noqa: E731
+    # the program's F600 then F2400; at the block boundary the slower block applies
+    cap = feed_cap_function(np.array([0.0, 30.0, path.length_mm]), np.array([600.0, 2400.0]))
     feed, prob = optimize_segment(path, m, feed_cap_mm_s=cap, spacing_mm=1.0)
     s = np.linspace(0, 60, 601)
     assert np.all(feed.feed(s) <= cap(s) * (1 + 1e-9))

@@ -102,6 +102,10 @@ _RUN_OPTIONS = [
                  help="K1..K3 of the analytic contour model: the series of each G(s) at s = 0, or fitted "
                       "over the band of a sweep simulated through G(s) (less pessimistic; the servo "
                       "simulation still has the last word)."),
+    click.option("--contour-model", type=click.Choice(["series", "two-axis"]), default=None,
+                 help="Analytic contour-error model (default: the machine file's contour.model, else "
+                      "series): the K1..K3 series through the kinematic Jacobians, or Dong's two-axis "
+                      "steady-circle model R |1 - |G(j f/R)|| for xy/xyz machines (thesis chapter 3)."),
     click.option("--stamp", is_flag=True,
                  help="Write the run time and a UTC time stamp into the summary (otherwise the same "
                       "inputs and options give byte-identical files)."),
@@ -297,9 +301,11 @@ def inspect(input_path, machine_path, fmt, tcp, as_json, quiet):
               help="Write feed and contour error against s as a PNG (needs feedopt[plot]).")
 @click.option("--tracking-model", type=click.Choice(["maclaurin", "fitted"]), default="maclaurin",
               show_default=True, help="K1..K3 of the optimised case's analytic model (as for run).")
+@click.option("--contour-model", type=click.Choice(["series", "two-axis"]), default=None,
+              help="Analytic contour model of the optimised case (as for run).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def compare(input_path, machine_path, fmt, tcp, png, tracking_model, as_json, quiet):
+def compare(input_path, machine_path, fmt, tcp, png, tracking_model, contour_model, as_json, quiet):
     """Compare uniform fast, uniform slow and optimised feeds on the servo simulation.
 
     Uniform fast runs at the programmed feed (or the tangential limit), uniform slow at the
@@ -316,7 +322,8 @@ def compare(input_path, machine_path, fmt, tcp, png, tracking_model, as_json, qu
     from .pipeline import RunOptions
 
     try:
-        res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp, tracking_model=tracking_model))
+        res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp, tracking_model=tracking_model,
+                                                                   contour_model=contour_model))
     except FeedoptError as exc:
         _fail(exc)
     plotted = plot(res, Path(png)) if png else None

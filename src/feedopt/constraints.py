@@ -195,13 +195,23 @@ class ContourError(Constraint):
         self.limit = machine.contour_position_mm if kind == "position" else machine.contour_orientation_rad
         self.family = f"contour_{kind}"
 
+    def _frame(self, geom):
+        return (geom.JP, geom.tangent) if self.kind == "position" else (geom.JO, geom.turn)
+
+    def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
+        r"""Predicted error at constant feed f (n,): :math:`|N J (K_1 q_s f + K_2 q_{ss} f^2 + K_3 q_{sss} f^3)|`."""
+        K = self.K
+        J, d = self._frame(geom)
+        F = f[:, None]
+        e = np.einsum("nik,nk->ni", J, K[:, 0] * geom.q1 * F + K[:, 1] * geom.q2 * F ** 2
+                      + K[:, 2] * geom.q3 * F ** 3)
+        e = e - np.einsum("ni,ni->n", e, d)[:, None] * d
+        return np.linalg.norm(e, axis=1)
+
     def ratios(self, geom, kin):
         K1, K2, K3 = (self.K[:, i] for i in range(3))
         parts = [K1 * kin.v[m] + K2 * kin.a[m] + K3 * kin.j[m] for m in range(4)]  # (n, k) each
-        if self.kind == "position":
-            J, d = geom.JP, geom.tangent
-        else:
-            J, d = geom.JO, geom.turn
+        J, d = self._frame(geom)
         E = [np.einsum("nik,nk->ni", J, p) for p in parts]  # workpiece-frame error (n, 3)
         N0 = E[0] - np.einsum("ni,ni->n", E[0], d)[:, None] * d
         eps = np.linalg.norm(N0, axis=1)
@@ -213,6 +223,61 @@ class ContourError(Constraint):
         return _r([self.family], (eps, *dd), lim, False)
 
 
+class TwoAxisContourError(Constraint):
+    r"""Dong's two-axis contour model (thesis chapter 3; MODEL.md section 4), for xy/xyz machines.
+
+    Every point is taken as a steady circle of radius :math:`R = 1/\kappa` run at
+    :math:`\omega = f \kappa`; each axis draws its share of the circle with gain
+    :math:`|G_k(j\omega)|` (phase neglected, as in the thesis), so the radial error at the
+    point, along the principal normal n, is
+
+    .. math::
+
+        \varepsilon = R \,\Big|\sum_k n_k^2 \big(1 - |G_k(j\omega)|\big)\Big|
+                     = \kappa f^2 \Big|\sum_k n_k^2 \phi_k(f\kappa)\Big|,
+
+    that is :math:`R (1 - |G(j f/R)|)` for matched axes. :math:`\phi_k` is
+    servo.MagnitudeDefect, so straight lines need no division by a vanishing curvature. The
+    error depends on the feed alone, not on its derivatives: the model sees no transients
+    (the servo simulation does).
+    """
+
+    family = "contour_position"
+    kind = "position"
+
+    def __init__(self, machine: Machine):
+        from .servo import MagnitudeDefect
+
+        self.defects = [MagnitudeDefect(a.num, a.den) for a in machine.axes]
+        self.limit = machine.contour_position_mm
+
+    def _eps(self, geom: GridGeometry, f: np.ndarray):
+        P2 = geom.q2  # xy/xyz: the axes are the tooltip, so q'' is the curvature vector
+        k2 = np.einsum("nk,nk->n", P2, P2)
+        kappa = np.sqrt(k2)
+        n2 = np.where(k2[:, None] > 0, P2 * P2 / np.where(k2 > 0, k2, 1.0)[:, None], 0.0)
+        w = f * kappa
+        Phi = np.zeros_like(f)
+        dPhi = np.zeros_like(f)
+        for k, D in enumerate(self.defects):
+            phi, dphi = D(w)
+            Phi += n2[:, k] * phi
+            dPhi += n2[:, k] * dphi
+        e = kappa * f * f * Phi
+        de_df = kappa * (2 * f * Phi + f * f * kappa * dPhi)
+        return np.abs(e), np.sign(e) * de_df
+
+    def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
+        """Predicted error at constant feed f (n,)."""
+        return self._eps(geom, f)[0]
+
+    def ratios(self, geom, kin):
+        eps, de_df = self._eps(geom, kin.f)
+        z = np.zeros_like(eps)
+        lim = self.limit if geom.scale_position is None else (self.limit * geom.scale_position)[:, None]
+        return _r([self.family], (eps, de_df * kin.df, z, z), lim, False)
+
+
 def build_constraints(machine: Machine, programmed_feed: bool = True) -> list[Constraint]:
     """Every constraint kind that applies to this machine."""
     out: list[Constraint] = [TangentialLimit(k, getattr(machine.tangential, f))
@@ -220,7 +285,8 @@ def build_constraints(machine: Machine, programmed_feed: bool = True) -> list[Co
     if programmed_feed:
         out.append(ProgrammedFeed())
     out += [AxisLimit(k, machine) for k in ("velocity", "acceleration", "jerk")]
-    out.append(ContourError("position", machine))
+    out.append(TwoAxisContourError(machine) if machine.contour_model == "two-axis"
+               else ContourError("position", machine))
     if machine.kinematics.five_axis and np.isfinite(machine.contour_orientation_rad):
         out.append(ContourError("orientation", machine))
     return out

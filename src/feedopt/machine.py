@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from . import servo
-from .errors import InputError
+from .errors import FeedoptError, InputError
 from .kinematics import Kinematics
 
 KINEMATICS_AXES = {
@@ -33,7 +33,10 @@ _CLOSED_LOOP_KEYS = ("num", "den")
 #: a given closed loop G(s) must have |G(0) - 1| below this (a position loop follows a constant)
 CLOSED_LOOP_DC_TOL = 0.01
 _LIMIT_KEYS = ("vmax", "amax", "jmax")
-_CONTOUR_KEYS = ("position_mm", "orientation_rad")
+_CONTOUR_KEYS = ("position_mm", "orientation_rad", "model")
+#: analytic contour-error models: the K1..K3 series through the Jacobians (MODEL.md section 4,
+#: every machine) or Dong's steady-circle two-axis model (thesis chapter 3, xy/xyz machines)
+CONTOUR_MODELS = ("series", "two-axis")
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,8 @@ class Machine:
     contour_position_mm: float
     contour_orientation_rad: float
     servo_period_s: float
+    #: analytic contour-error model, one of CONTOUR_MODELS
+    contour_model: str = "series"
 
     def axis(self, name: str) -> Axis:
         for a in self.axes:
@@ -287,8 +292,44 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     if kin.five_axis and "orientation_rad" not in con:
         ctx.fail(con, None, "contour: missing 'orientation_rad' (needed for 5-axis machines)")
     cori = ctx.number(con, "orientation_rad", "contour") if "orientation_rad" in con else math.inf
+    model = con.get("model", "series")
+    if model not in CONTOUR_MODELS:
+        ctx.fail(con, "model", f"contour.model: expected one of {', '.join(CONTOUR_MODELS)}, got {model!r}")
     name = doc.get("name", Path(source).stem)
-    return Machine(str(name), source, kin, tuple(axes), tangential, cpos, cori, period)
+    machine = Machine(str(name), source, kin, tuple(axes), tangential, cpos, cori, period)
+    problem = contour_model_problem(machine, model)
+    if problem:
+        ctx.fail(con, "model", f"contour.model: {problem}")
+    return replace(machine, contour_model=model)
+
+
+def contour_model_problem(machine: Machine, model: str) -> str | None:
+    """Why ``model`` cannot predict this machine's contour error, or None when it can."""
+    if model != "two-axis":
+        return None
+    if machine.kinematics.five_axis:
+        return (f"the two-axis model needs an xy or xyz machine; {machine.name} is "
+                f"{machine.kinematics.kind} (use the series model)")
+    for a in machine.axes:
+        if a.num is None:
+            return f"the two-axis model needs each axis's G(s) (plant + pid or closed_loop); {a.name} has only tracking"
+        dc = abs(np.polyval(a.num, 0.0) / np.polyval(a.den, 0.0))
+        if not abs(dc - 1.0) <= 1e-9:
+            return f"the two-axis model needs a unit DC gain; {a.name}'s G(0) is {dc:.6g}"
+    return None
+
+
+def with_contour_model(machine: Machine, model: str | None) -> Machine:
+    """The machine with another contour model (None keeps the machine file's); FeedoptError
+    when the model does not apply."""
+    if model is None or model == machine.contour_model:
+        return machine
+    if model not in CONTOUR_MODELS:
+        raise FeedoptError(f"unknown contour model {model!r} (expected one of {', '.join(CONTOUR_MODELS)})")
+    problem = contour_model_problem(machine, model)
+    if problem:
+        raise FeedoptError(f"{machine.source}: {problem}")
+    return replace(machine, contour_model=model)
 
 
 def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:

@@ -24,6 +24,8 @@ MIN_SPACING_MM = 0.25
 ROW_THRESHOLD = 0.5
 RHO_MAX = 0.5
 RHO_GROW = 1.5
+#: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
+POLISH_TOL = 1e-6
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -117,6 +119,11 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     qstart = np.clip(np.searchsorted(knots, xq, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
     prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start)
     prob.on_uniform = np.isin(s, uniform)
+    # The programmed and tangential feed caps hold between grid points too: a B-spline lies
+    # below its largest control point, so each control point stays under the least cap over
+    # its support (at most one span of feed lost where a programmed F steps up).
+    vcap = np.minimum(cap, machine.tangential.vmax)
+    prob.coef_cap = _support_min(prob, vcap) ** 1.5
     prob.quad_band = (_band(Bq, qstart), qstart)
     return prob
 
@@ -144,26 +151,26 @@ def velocity_cap(prob: Problem, share: float = 0.5) -> np.ndarray:
         for arr, lim, p in ((g.q1, m.limit_array("vmax"), 1), (g.q2, share * m.limit_array("amax"), 2),
                             (g.q3, share * m.limit_array("jmax"), 3)):
             cap = np.minimum(cap, np.min((lim / np.abs(arr)) ** (1 / p), axis=1))
-    # Contour error at constant feed f: |N J (K2 q'' f^2 + K3 q''' f^3)|, increasing in f.
-    K = m.K_matrix
-    for c in prob.constraints:
-        if c.family.startswith("contour_"):
-            J, d = (g.JP, g.tangent) if c.kind == "position" else (g.JO, g.turn)
-
-            def eps(f, J=J, d=d):
-                e = np.einsum("nik,nk->ni", J, K[:, 1] * g.q2 * f[:, None] ** 2
-                              + K[:, 2] * g.q3 * f[:, None] ** 3 + K[:, 0] * g.q1 * f[:, None])
-                e = e - np.einsum("ni,ni->n", e, d)[:, None] * d
-                return np.linalg.norm(e, axis=1)
-
-            lo, hi = np.zeros_like(cap), cap.copy()
-            ok = eps(hi) <= share * c.limit
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                good = eps(mid) <= share * c.limit
-                lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
-            cap = np.where(ok, cap, lo)
+    cap = np.minimum(cap, contour_feed_cap(prob, cap, share))
     return np.maximum(cap, 0.0)
+
+
+def contour_feed_cap(prob: Problem, cap: np.ndarray, share: float = 1.0, iterations: int = 50) -> np.ndarray:
+    """Largest constant feed <= cap at every grid point whose predicted contour errors stay
+    within ``share`` of their limits (bisection; each model's error grows with the feed)."""
+    g = prob.geom
+    for c in prob.constraints:
+        if not c.family.startswith("contour_"):
+            continue
+        lim = share * c.limit
+        ok = c.static_eps(g, cap) <= lim
+        lo, hi = np.zeros_like(cap), cap.copy()
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            good = c.static_eps(g, mid) <= lim
+            lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
+        cap = np.where(ok, cap, lo)
+    return cap
 
 
 def _min_over_support(knots: np.ndarray, s: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -198,7 +205,8 @@ def _budgets(prob: Problem) -> tuple[np.ndarray, np.ndarray]:
         j_eff = 0.5 * np.minimum(m.tangential.jmax, np.min(m.limit_array("jmax") / np.abs(g.q1), axis=1))
     K = m.K_matrix
     for c in prob.constraints:
-        if c.family.startswith("contour_"):
+        # (the two-axis model has no term in the tangential acceleration or jerk)
+        if c.family.startswith("contour_") and hasattr(c, "K"):
             J, d = (g.JP, g.tangent) if c.kind == "position" else (g.JO, g.turn)
             for col in (1, 2):
                 e = np.einsum("nik,nk->ni", J, K[:, col] * g.q1)
@@ -312,6 +320,7 @@ class _Window:
         self.qband, self.qstart = qb[self.q], qs[self.q]
         self.qw = prob.quad_w[self.q]
         self.on_uniform = prob.on_uniform[self.g]
+        self.coef_cap = prob.coef_cap[lo:hi]
 
     def ratios(self, coef):
         h, h1, h2 = (_band_eval(B, self.start, coef) for B in self.band)
@@ -323,6 +332,19 @@ class _Window:
     def pointwise(self, coef) -> np.ndarray:
         """The largest |ratio| at every grid point of the window."""
         return np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in self.ratios(coef)]), axis=1)
+
+    def polish(self, coef, pointwise):
+        """Lower the window's control points under grid points whose ratio exceeds 1 by no more
+        than POLISH_TOL (the LP's own tolerance), by the ratio's h^(2/3) scaling."""
+        over = pointwise > 1.0
+        fac = np.ones(self.hi - self.lo)
+        cols = self.start[over][:, None] + np.arange(FEED_DEGREE + 1) - self.lo
+        vals = np.broadcast_to((pointwise[over] ** -1.5 * (1 - 1e-9))[:, None], cols.shape)
+        inside = (cols >= 0) & (cols < fac.size)
+        np.minimum.at(fac, cols[inside], vals[inside])
+        out = coef.copy()
+        out[self.lo:self.hi] *= fac
+        return out
 
     def time(self, coef):
         h = np.maximum(_band_eval(self.qband, self.qstart, coef), 1e-12)
@@ -366,6 +388,17 @@ class _Window:
         return A, np.concatenate(rhs)
 
 
+def _polished(win: _Window, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The trial and its pointwise ratios, with LP-tolerance excesses polished away."""
+    pointwise = win.pointwise(trial)
+    for _ in range(2):
+        if not (1.0 < pointwise.max() <= 1.0 + POLISH_TOL):
+            break
+        trial = win.polish(trial, pointwise)
+        pointwise = win.pointwise(trial)
+    return trial, pointwise
+
+
 def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, margin: float,
                   stats: dict) -> np.ndarray:
     """SLP on one window; every accepted iterate is feasible on the window's grid points."""
@@ -381,7 +414,8 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         A, b = win.rows(win.ratios(coef), ROW_THRESHOLD, forced)
         c = coef[lo:hi]
         width = rho * np.maximum(c, 0.05 * scale)
-        bounds = np.column_stack([np.maximum(-width, -c), width])
+        lower = np.maximum(-width, -c)
+        bounds = np.column_stack([lower, np.maximum(np.minimum(width, win.coef_cap - c), lower)])
         if lo == 0:
             bounds[0] = 0.0
         if hi == coef.size:
@@ -399,7 +433,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         step = 1.0
         trial = coef.copy()
         trial[lo:hi] = np.maximum(c + res.x, 0.0)
-        pointwise = win.pointwise(trial)
+        trial, pointwise = _polished(win, trial)
         broken = (pointwise > 1.0) & ~forced
         if broken.any():
             # the LP did not see these points' rows: add them and solve again
@@ -417,7 +451,8 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             step *= 0.5
             trial = coef.copy()
             trial[lo:hi] = np.maximum(c + step * res.x, 0.0)
-            worst = win.worst(trial)
+            trial, pointwise = _polished(win, trial)
+            worst = float(pointwise.max())
         if accepted:
             gain = (T - T_new) / max(T, 1e-300)
             coef, T, grad = trial, T_new, grad_new

@@ -21,7 +21,7 @@ from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .schedule import Schedule, schedule_segment
 from .kinematics import axes_jet
-from .machine import Machine, load_machine
+from .machine import Machine, load_machine, with_contour_model
 from .path import PathSpline, corner_indices, fit_path, polyline_deviation
 from .toolpath import FEED, Toolpath
 
@@ -202,6 +202,9 @@ class RunOptions:
     #: "maclaurin": K1..K3 from the series of each G(s) at s = 0 (MODEL.md); "fitted": fitted
     #: over the band of an excitation simulated through G(s) (see identify.band_fitted_machine)
     tracking_model: str = "maclaurin"
+    #: analytic contour model: None keeps the machine file's ``contour.model``; "series"
+    #: (K1..K3 through the Jacobians) or "two-axis" (Dong's steady circle, xy/xyz machines)
+    contour_model: str | None = None
     #: put the run's wall time (``runtime_s``) and a UTC time stamp into the written summary;
     #: without it, the same inputs and options give byte-identical files
     stamp: bool = False
@@ -438,6 +441,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     """Read, fit, schedule and block a toolpath; nothing is written."""
     t0 = time.perf_counter()
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp)
+    machine = with_contour_model(machine, opts.contour_model)
     if opts.tracking_model == "fitted":
         from .identify import band_fitted_machine
 
@@ -498,6 +502,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                 f"the servo simulation still exceeds a limit after {verified['rounds']} rounds of the "
                 f"guarantee loop (contour {verified['max_contour_position_mm'] * 1000:.2f} um, "
                 f"drive ratio {verified['max_drive_ratio']:.3f}); see summary.verified")
+    summary["contour_model"] = machine.contour_model
     summary["tracking"] = {"model": opts.tracking_model,
                            "K": {a.name: list(a.K) for a in machine.axes}}
     summary["options"] = _options_dict(opts)

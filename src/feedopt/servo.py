@@ -93,3 +93,49 @@ def bandwidth(num: np.ndarray, den: np.ndarray) -> float:
         return float(w[0])
     f = lambda x: abs(np.polyval(num, 1j * x) / np.polyval(den, 1j * x)) - target  # noqa: E731
     return float(optimize.brentq(f, w[k - 1], w[k], xtol=1e-10, rtol=1e-13))
+
+
+def _abs2_in_w2(p: np.ndarray) -> np.polynomial.Polynomial:
+    """|p(j w)|^2 as a polynomial in x = w^2 (p highest power first)."""
+    a = np.asarray(p, dtype=float)[::-1]
+    P = np.polynomial.Polynomial
+    re = P(a[0::2] * (-1.0) ** np.arange(a[0::2].size))
+    im = P(a[1::2] * (-1.0) ** np.arange(a[1::2].size)) if a.size > 1 else P([0.0])
+    return re * re + P([0.0, 1.0]) * im * im
+
+
+class MagnitudeDefect:
+    r"""The steady circle's radial gain defect of one loop, for Dong's two-axis model.
+
+    .. math::
+
+        \phi(\omega) = \frac{1 - |G(j\omega)|}{\omega^2}
+                     = \frac{(|D|^2 - |N|^2) / \omega^2}{|D|^2 + |D||N|}
+
+    with :math:`|D(j\omega)|^2, |N(j\omega)|^2` polynomials in :math:`\omega^2`. For a unit DC
+    gain the constant term of :math:`|D|^2 - |N|^2` is zero and is dropped exactly, so
+    :math:`\phi` has no cancellation at low frequency, where it tends to :math:`-K_2` (for
+    :math:`K_1 = 0`): a loop with :math:`|G| > 1` draws the circle larger than commanded.
+    """
+
+    def __init__(self, num, den):
+        A, B = _abs2_in_w2(den), _abs2_in_w2(num)
+        dc = abs(np.polyval(num, 0.0) / np.polyval(den, 0.0))
+        if not abs(dc - 1.0) <= 1e-9:
+            raise ValueError(f"the loop's DC gain is {dc:.6g}, not 1: a steady circle has no finite error")
+        W = (A - B).coef
+        self._A, self._B = A, B
+        self._W = np.polynomial.Polynomial(W[1:] if W.size > 1 else [0.0])
+        self._dA, self._dB, self._dW = A.deriv(), B.deriv(), self._W.deriv()
+
+    def __call__(self, w_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """phi(w) [s^2] and dphi/dw [s^3]."""
+        w = np.asarray(w_rad_s, dtype=float)
+        x = w * w
+        A, B, W = self._A(x), self._B(x), self._W(x)
+        AB = np.sqrt(np.maximum(A * B, 0.0))
+        S = A + AB
+        dS = self._dA(x) + (self._dA(x) * B + A * self._dB(x)) / (2 * np.maximum(AB, 1e-300))
+        phi = W / S
+        dphi_dx = (self._dW(x) * S - W * dS) / (S * S)
+        return phi, 2 * w * dphi_dx
