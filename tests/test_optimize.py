@@ -105,3 +105,36 @@ def test_trajectory_finite_differences_match_reported_ratios(tmp_path, sample, m
     header = (tmp_path / (Path(sample).stem + ".traj.csv")).read_text().splitlines()[0]
     assert header.startswith("t_s,s_mm,feed_mm_s,X_mm,Y_mm")
     assert np.allclose(np.diff(data[:-1, 0]), dt)
+
+
+def _dense_worst(prob, coef, per_interval=10):
+    """Largest ratio on a grid ten times finer than the problem's (evaluated afresh)."""
+    from feedopt.constraints import evaluate, grid_geometry
+    from feedopt.feed import basis_matrices
+
+    s0 = prob.geom.s
+    s = np.unique((s0[:-1, None] + np.diff(s0)[:, None] * np.linspace(0, 1, per_interval + 1)).ravel())
+    geom = grid_geometry(prob.path, prob.machine, s, np.full(s.shape, np.inf))
+    h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s))
+    return max(float(np.abs(r.value).max()) for r in evaluate(prob.constraints, geom, np.maximum(h, 0), h1, h2))
+
+
+def test_limits_hold_between_grid_points_after_refinement():
+    from feedopt.io.csv import read_csv
+    from feedopt.optimize import initial_feed, refine, setup, solve
+    from feedopt.pipeline import fit_segments
+    from feedopt.machine import load_machine
+
+    m = load_machine(ROOT / "configs" / "thesis-2axis.yaml")
+    seg = fit_segments(read_csv(ROOT / "samples" / "planar_corners.csv"), m)[0]
+    prob = setup(seg.path, m, programmed_feed=False)
+    coef = solve(prob, initial_feed(prob))
+    # on the grid the limits hold; between its points the axis jerk at the arcs' curvature
+    # steps does not
+    assert prob.max_ratio(coef) <= 1.0
+    assert _dense_worst(prob, coef) > 1.01
+    T = prob.time(coef)[0]
+    prob2, coef2 = refine(prob, coef)
+    assert prob2.max_ratio(coef2) <= 1.0
+    assert _dense_worst(prob2, coef2) <= 1.003
+    assert prob2.time(coef2)[0] <= 1.01 * T

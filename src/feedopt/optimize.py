@@ -26,6 +26,9 @@ RHO_MAX = 0.5
 RHO_GROW = 1.5
 #: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
 POLISH_TOL = 1e-6
+#: points per grid interval (less one) that look for ratios peaking between grid points, the
+#: excess tolerated there, and the rounds of adding such peaks to the grid
+REFINE_SUB, REFINE_TOL, REFINE_ROUNDS = 4, 2e-3, 3
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -85,8 +88,10 @@ def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = 
 
 
 def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: float | None = None,
-          c_start: float | None = None, programmed_feed: bool = True) -> Problem:
-    """Build the feed problem of one segment (grid of GRID_PER_SPAN points per knot span)."""
+          c_start: float | None = None, programmed_feed: bool = True,
+          extra_s: np.ndarray | None = None) -> Problem:
+    """Build the feed problem of one segment (grid of GRID_PER_SPAN points per knot span, plus
+    ``extra_s``: points where a ratio peaked between the grid points of an earlier solve)."""
     spacing = spacing_mm or default_spacing(path, machine, c_start)
     knots = feed_knots(path.length_mm, spacing)
     n_spans = knots.size - 2 * FEED_DEGREE - 1
@@ -99,6 +104,8 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     span = knots[FEED_DEGREE + 1] - knots[FEED_DEGREE]
     ends = span * (np.arange(1, 16) / 16.0) ** 2
     s = np.unique(np.concatenate([s, ends, path.length_mm - ends]))
+    if extra_s is not None and extra_s.size:
+        s = np.unique(np.concatenate([s, extra_s]))
     uniform = s
     s = np.unique(np.concatenate([s, fit, 0.5 * (fit[1:] + fit[:-1])]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)
@@ -118,6 +125,8 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     band = tuple(_band(M, start) for M in B)
     qstart = np.clip(np.searchsorted(knots, xq, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
     prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start)
+    prob.setup_args = (path, machine, feed_cap_mm_s, spacing, c_start, programmed_feed)
+    prob.extra_s = np.zeros(0) if extra_s is None else np.asarray(extra_s, dtype=float)
     prob.on_uniform = np.isin(s, uniform)
     # The programmed and tangential feed caps hold between grid points too: a B-spline lies
     # below its largest control point, so each control point stays under the least cap over
@@ -498,6 +507,68 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     return coef
 
 
+def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
+                       tol: float = REFINE_TOL) -> np.ndarray:
+    """Points between the grid points where a ratio exceeds 1 + tol (the largest in each interval).
+
+    The limits are imposed on the grid; ratios with sharp features (axis jerk and the contour
+    error where the curvature steps) can peak between its points. ``sub - 1`` points in each
+    interval find those peaks.
+    """
+    s0 = prob.geom.s
+    t = np.arange(1, sub) / sub
+    s = (s0[:-1, None] + np.diff(s0)[:, None] * t).ravel()
+    path, machine, cap, _, c_start, _ = prob.setup_args
+    capv = cap(s) if callable(cap) else np.broadcast_to(cap, s.shape)
+    geom = grid_geometry(path, machine, s, capv, c_start=c_start)
+    h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s))
+    rs = evaluate(prob.constraints, geom, np.maximum(h, 0.0), h1, h2)
+    worst = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1).reshape(-1, sub - 1)
+    k = worst.argmax(axis=1)
+    rows = np.flatnonzero(worst[np.arange(k.size), k] > 1.0 + tol)
+    return s.reshape(-1, sub - 1)[rows, k[rows]]
+
+
+def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 6, taper: int = 4) -> np.ndarray:
+    """Feasible again after grid points were added, by lowering the feed around each violation
+    with flanks ``taper`` control points wide (a sheer local dip would break the jerk and the
+    series model's jerk terms on its flanks); ``restore`` is the last resort."""
+    for _ in range(rounds):
+        worst = _pointwise_worst(prob, coef)
+        if worst.max() <= 1.0:
+            return coef
+        core = _support_min(prob, np.where(worst > 1.0, worst ** -1.5 * 0.998, 1.0))
+        fac = core.copy()
+        for d in range(1, taper + 1):
+            ramp = 1.0 - (1.0 - core) * (1.0 - d / (taper + 1))
+            fac[d:] = np.minimum(fac[d:], ramp[:-d])
+            fac[:-d] = np.minimum(fac[:-d], ramp[d:])
+        coef = coef * fac
+    return restore(prob, coef)[0]
+
+
+def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_iter: int = 8
+           ) -> tuple[Problem, np.ndarray]:
+    """Exchange method for the limits between grid points: add the points where a ratio peaks
+    above its limit to the grid, restore feasibility there (lowering the feed locally) and
+    re-optimise the windows they touch; until no interval breaks a limit by more than
+    REFINE_TOL, or the rounds run out."""
+    for _ in range(rounds):
+        peaks = between_grid_peaks(prob, coef)
+        if peaks.size == 0:
+            break
+        stats = prob.stats
+        path, machine, cap, spacing, c_start, programmed = prob.setup_args
+        prob = setup(path, machine, cap, spacing, c_start, programmed, np.concatenate([prob.extra_s, peaks]))
+        prob.stats = stats
+        stats["refined_points"] = stats.get("refined_points", 0) + int(peaks.size)
+        coef = _taper_down(prob, coef)
+        new = np.isin(prob.geom.s, peaks)
+        only = _support_min(prob, (~new).astype(float)) == 0.0
+        coef = solve(prob, coef, max_iter=max_iter, only=only, sweeps=1)
+    return prob, coef
+
+
 def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
                      spacing_mm: float | None = None, c_start: float | None = None,
                      programmed_feed: bool = True, max_iter: int = 40) -> tuple[FeedSpline, Problem]:
@@ -509,5 +580,6 @@ def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
     prob.stats["initial_time_s"] = prob.time(coef0)[0]
     t0 = time.perf_counter()
     coef = solve(prob, coef0, max_iter=max_iter)
+    prob, coef = refine(prob, coef)
     prob.stats["seconds"] = time.perf_counter() - t0
     return FeedSpline(prob.knots, coef, path.length_mm), prob
