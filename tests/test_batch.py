@@ -159,6 +159,7 @@ def test_validate(tmp_path):
     info = json.loads(r.stdout)
     assert info["kinematics"] == "xy" and [a["name"] for a in info["axes"]] == ["X", "Y"]
     assert abs(info["axes"][0]["bandwidth_rad_s"] - 290.1) < 0.1
+    assert info["contour"]["model"] == "two-axis"
     bad = tmp_path / "m.yaml"
     bad.write_text(Path(XY).read_text().replace("vmax: 250,", "vmax: -250,", 1))
     r = invoke("validate", bad)

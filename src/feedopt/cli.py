@@ -529,7 +529,8 @@ def validate(machine_file, as_json, quiet):
     info = {"machine": str(machine_file), "name": m.name, "kinematics": m.kinematics.kind,
             "servo_period_s": m.servo_period_s, "axes": axes,
             "tangential": {"vmax": m.tangential.vmax, "amax": m.tangential.amax, "jmax": m.tangential.jmax},
-            "contour": {"position_mm": m.contour_position_mm, "orientation_rad": m.contour_orientation_rad},
+            "contour": {"position_mm": m.contour_position_mm, "orientation_rad": m.contour_orientation_rad,
+                        "model": m.contour_model},
             "valid": True}
     if as_json:
         click.echo(dumps(info))
@@ -540,7 +541,8 @@ def validate(machine_file, as_json, quiet):
     c = _console()
     c.print(f"{machine_file}: valid. {m.name}, {m.kinematics.kind}, servo period "
             f"{m.servo_period_s * 1000:g} ms; contour limits {m.contour_position_mm * 1000:g} um"
-            + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else ""))
+            + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else "")
+            + f" ({m.contour_model} model)")
     t = Table()
     for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model"):
         t.add_column(col, justify="left" if col in ("axis", "model") else "right")
