@@ -529,21 +529,26 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
     return s.reshape(-1, sub - 1)[rows, k[rows]]
 
 
-def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 6, taper: int = 4) -> np.ndarray:
+def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray:
     """Feasible again after grid points were added, by lowering the feed around each violation
-    with flanks ``taper`` control points wide (a sheer local dip would break the jerk and the
-    series model's jerk terms on its flanks); ``restore`` is the last resort."""
-    for _ in range(rounds):
-        worst = _pointwise_worst(prob, coef)
-        if worst.max() <= 1.0:
-            return coef
-        core = _support_min(prob, np.where(worst > 1.0, worst ** -1.5 * 0.998, 1.0))
-        fac = core.copy()
-        for d in range(1, taper + 1):
-            ramp = 1.0 - (1.0 - core) * (1.0 - d / (taper + 1))
-            fac[d:] = np.minimum(fac[d:], ramp[:-d])
-            fac[:-d] = np.minimum(fac[:-d], ramp[d:])
-        coef = coef * fac
+    with flanks a few control points wide (a sheer local dip would break the jerk limits, and
+    the series model's jerk terms, on its flanks); wider flanks if that fails, ``restore`` as
+    the last resort. Each round lowers h by r^(-3/4), the exact fix for a ratio growing like
+    f^2, and repeats while a ratio that grows slower is still above its limit."""
+    start = coef
+    for taper in tapers:
+        coef = start
+        for _ in range(rounds):
+            worst = _pointwise_worst(prob, coef)
+            if worst.max() <= 1.0:
+                return coef
+            core = _support_min(prob, np.where(worst > 1.0, worst ** -0.75 * 0.998, 1.0))
+            fac = core.copy()
+            for d in range(1, taper + 1):
+                ramp = 1.0 - (1.0 - core) * (1.0 - d / (taper + 1))
+                fac[d:] = np.minimum(fac[d:], ramp[:-d])
+                fac[:-d] = np.minimum(fac[:-d], ramp[d:])
+            coef = coef * fac
     return restore(prob, coef)[0]
 
 
