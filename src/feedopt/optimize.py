@@ -524,53 +524,81 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
     h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s))
     rs = evaluate(prob.constraints, geom, np.maximum(h, 0.0), h1, h2)
     worst = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1).reshape(-1, sub - 1)
+    prob.stats["_between_max"] = float(worst.max()) if worst.size else 0.0
     k = worst.argmax(axis=1)
     rows = np.flatnonzero(worst[np.arange(k.size), k] > 1.0 + tol)
     return s.reshape(-1, sub - 1)[rows, k[rows]]
 
 
-def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray:
+def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray | None:
     """Feasible again after grid points were added, by lowering the feed around each violation
     with flanks a few control points wide (a sheer local dip would break the jerk limits, and
-    the series model's jerk terms, on its flanks); wider flanks if that fails, ``restore`` as
-    the last resort. Each round lowers h by r^(-3/4), the exact fix for a ratio growing like
-    f^2, and repeats while a ratio that grows slower is still above its limit."""
-    start = coef
+    the series model's jerk terms, on its flanks), wider flanks if that fails. Each round
+    lowers h by r^(-3/4), the exact fix for a ratio growing like f^2, and repeats while a ratio
+    that grows slower is still above its limit. None when it does not get there."""
     for taper in tapers:
-        coef = start
+        trial = coef
         for _ in range(rounds):
-            worst = _pointwise_worst(prob, coef)
+            worst = _pointwise_worst(prob, trial)
             if worst.max() <= 1.0:
-                return coef
+                return trial
             core = _support_min(prob, np.where(worst > 1.0, worst ** -0.75 * 0.998, 1.0))
             fac = core.copy()
             for d in range(1, taper + 1):
                 ramp = 1.0 - (1.0 - core) * (1.0 - d / (taper + 1))
                 fac[d:] = np.minimum(fac[d:], ramp[:-d])
                 fac[:-d] = np.minimum(fac[:-d], ramp[d:])
-            coef = coef * fac
-    return restore(prob, coef)[0]
+            trial = trial * fac
+    return None
 
 
-def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_iter: int = 8
-           ) -> tuple[Problem, np.ndarray]:
+def _scale_down(prob: Problem, coef: np.ndarray, rounds: int = 8) -> np.ndarray | None:
+    """Feasible again by one scale on the whole segment (no new flanks anywhere), or None."""
+    for _ in range(rounds):
+        r = prob.max_ratio(coef)
+        if r <= 1.0:
+            return coef
+        coef = coef * (r ** -0.75 * 0.999)
+    return None
+
+
+def _between_grid_max(prob: Problem, coef: np.ndarray) -> float:
+    between_grid_peaks(prob, coef)
+    return prob.stats.pop("_between_max")
+
+
+def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_iter: int = 8,
+           max_loss: float = 0.05) -> tuple[Problem, np.ndarray]:
     """Exchange method for the limits between grid points: add the points where a ratio peaks
-    above its limit to the grid, restore feasibility there (lowering the feed locally) and
-    re-optimise the windows they touch; until no interval breaks a limit by more than
-    REFINE_TOL, or the rounds run out."""
+    above its limit to the grid, make the feed feasible there again and re-optimise; until no
+    interval breaks a limit by more than REFINE_TOL, or the rounds run out.
+
+    Feasibility comes from a local dip with tapered flanks (then only the windows the new
+    points touch are re-optimised) or else from one scale on the segment (then all windows
+    are). When neither costs less than ``max_loss`` of the cycle time the refinement stops
+    there and keeps the last schedule, feasible on its own grid; ``stats`` records the
+    largest ratio left between grid points either way.
+    """
+    stats = prob.stats
     for _ in range(rounds):
         peaks = between_grid_peaks(prob, coef)
         if peaks.size == 0:
             break
-        stats = prob.stats
+        T = prob.time(coef)[0]
         path, machine, cap, spacing, c_start, programmed = prob.setup_args
-        prob = setup(path, machine, cap, spacing, c_start, programmed, np.concatenate([prob.extra_s, peaks]))
-        prob.stats = stats
+        cand = setup(path, machine, cap, spacing, c_start, programmed, np.concatenate([prob.extra_s, peaks]))
+        cand.stats = stats
+        new = np.isin(cand.geom.s, peaks)
+        only = _support_min(cand, (~new).astype(float)) == 0.0
+        trial = _taper_down(cand, coef)
+        if trial is None or cand.time(trial)[0] > (1 + max_loss) * T:
+            trial, only = _scale_down(cand, coef), None
+        if trial is None or cand.time(trial)[0] > (1 + max_loss) * T:
+            stats["refine_gave_up"] = True
+            break
         stats["refined_points"] = stats.get("refined_points", 0) + int(peaks.size)
-        coef = _taper_down(prob, coef)
-        new = np.isin(prob.geom.s, peaks)
-        only = _support_min(prob, (~new).astype(float)) == 0.0
-        coef = solve(prob, coef, max_iter=max_iter, only=only, sweeps=1)
+        prob, coef = cand, solve(cand, trial, max_iter=max_iter, only=only, sweeps=1)
+    stats["between_grid_max_ratio"] = _between_grid_max(prob, coef)
     return prob, coef
 
 
