@@ -562,11 +562,6 @@ def _scale_down(prob: Problem, coef: np.ndarray, rounds: int = 8) -> np.ndarray 
     return None
 
 
-def _between_grid_max(prob: Problem, coef: np.ndarray) -> float:
-    between_grid_peaks(prob, coef)
-    return prob.stats.pop("_between_max")
-
-
 def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_iter: int = 8,
            max_loss: float = 0.05) -> tuple[Problem, np.ndarray]:
     """Exchange method for the limits between grid points: add the points where a ratio peaks
@@ -580,8 +575,8 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
     largest ratio left between grid points either way.
     """
     stats = prob.stats
+    peaks = between_grid_peaks(prob, coef)
     for _ in range(rounds):
-        peaks = between_grid_peaks(prob, coef)
         if peaks.size == 0:
             break
         T = prob.time(coef)[0]
@@ -598,7 +593,9 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
             break
         stats["refined_points"] = stats.get("refined_points", 0) + int(peaks.size)
         prob, coef = cand, solve(cand, trial, max_iter=max_iter, only=only, sweeps=1)
-    stats["between_grid_max_ratio"] = _between_grid_max(prob, coef)
+        peaks = between_grid_peaks(prob, coef)
+    # what the last check found, on the schedule kept
+    stats["between_grid_max_ratio"] = stats.pop("_between_max")
     return prob, coef
 
 

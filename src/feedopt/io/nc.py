@@ -86,6 +86,8 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
     """
     units_word = "G20" if inch else "G21"
     lin = 1 / 25.4 if inch else 1.0
+    # per-word scale: numpy's degrees() is x * (180 / pi), the same double as this product
+    scale = {name: 180.0 / np.pi for name in rotary}
     from dataclasses import replace
 
     default = 4 if inch else 3
@@ -122,7 +124,7 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
             restate = False
         words = []
         for name, val in ev.values.items():
-            w = _fmt(np.degrees(val) if name in rotary else val * lin, opts.axis_precision)
+            w = _fmt(val * scale.get(name, lin), opts.axis_precision)
             if last.get(name) != w:
                 words.append(f"{name}{w}")
                 last[name] = w
@@ -147,7 +149,7 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
             if not words:
                 # A block whose axis words all round to the previous ones still takes time.
                 name, val = next(iter(ev.values.items()))
-                w = _fmt(np.degrees(val) if name in rotary else val * lin, opts.axis_precision)
+                w = _fmt(val * scale.get(name, lin), opts.axis_precision)
                 words.append(f"{name}{w}")
             feed = ev.feed if inverse_time else ev.feed * lin
             lines.append(" ".join(prefix + words + [f"F{_fmt(feed, opts.feed_precision)}"]))

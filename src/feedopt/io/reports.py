@@ -28,12 +28,15 @@ def blocks_csv(res) -> str:
     n = 0
     s_off = 0.0
     for k, (bl, rep) in enumerate(zip(res.blocks, res.reports)):
-        s0, s1 = bl.s_edges[:-1] + s_off, bl.s_edges[1:] + s_off
-        dt = np.diff(bl.t_edges)
-        for b in range(s0.size):
+        # Python floats format alike and far faster than numpy scalars
+        s0, s1 = (bl.s_edges[:-1] + s_off).tolist(), (bl.s_edges[1:] + s_off).tolist()
+        dt = np.diff(bl.t_edges).tolist()
+        lines = np.asarray(bl.lines).astype(int).tolist()
+        rep = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in rep.items()}
+        for b in range(len(s0)):
             n += 1
             out.append(",".join([
-                str(n), str(int(bl.lines[b])), f"{s0[b]:.9g}", f"{s1[b]:.9g}", f"{s1[b] - s0[b]:.9g}",
+                str(n), str(lines[b]), f"{s0[b]:.9g}", f"{s1[b]:.9g}", f"{s1[b] - s0[b]:.9g}",
                 f"{dt[b]:.9g}", f"{rep['feed_start'][b]:.6g}", f"{rep['feed_min'][b]:.6g}",
                 f"{rep['feed_max'][b]:.6g}", f"{rep['feed_end'][b]:.6g}",
                 f"{rep['contour_position_um'][b]:.4g}", f"{rep['contour_orientation_mrad'][b]:.4g}",
