@@ -172,7 +172,8 @@ def _print_run_summary(summary: dict) -> None:
     pred = summary["predicted"]
     ratios = sorted(pred["max_ratio"].items(), key=lambda kv: -kv[1])
     binding = ", ".join(f"{k} {v:.2f}" for k, v in ratios[:4])
-    c.print(f"analytic model (K1..K3) predicts contour error {pred['max_contour_position_mm'] * 1000:.2f} um"
+    model = {"two-axis": "two-axis, steady circle"}.get(summary.get("contour_model"), "K1..K3 series")
+    c.print(f"analytic model ({model}) predicts contour error {pred['max_contour_position_mm'] * 1000:.2f} um"
             + (f", {pred['max_contour_orientation_rad'] * 1000:.3f} mrad" if pred["max_contour_orientation_rad"] else "")
             + f"; binding: {binding}")
     ver = summary.get("verified")
