@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, sparse
 
-from .constraints import Constraint, GridGeometry, Ratios, build_constraints, evaluate, grid_geometry
+from .constraints import (Constraint, ContourError, GridGeometry, Ratios, build_constraints, evaluate,
+                          grid_geometry)
 from .errors import FeedoptError
 from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots
 from .machine import Machine
@@ -215,7 +216,7 @@ def _budgets(prob: Problem) -> tuple[np.ndarray, np.ndarray]:
     K = m.K_matrix
     for c in prob.constraints:
         # (the two-axis model has no term in the tangential acceleration or jerk)
-        if c.family.startswith("contour_") and hasattr(c, "K"):
+        if isinstance(c, ContourError):
             J, d = (g.JP, g.tangent) if c.kind == "position" else (g.JO, g.turn)
             for col in (1, 2):
                 e = np.einsum("nik,nk->ni", J, K[:, col] * g.q1)
