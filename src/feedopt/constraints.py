@@ -195,13 +195,14 @@ class ContourError(Constraint):
         self.limit = machine.contour_position_mm if kind == "position" else machine.contour_orientation_rad
         self.family = f"contour_{kind}"
 
-    def _frame(self, geom):
+    def frame(self, geom):
+        """The Jacobian and the direction whose part of the error is not contour error."""
         return (geom.JP, geom.tangent) if self.kind == "position" else (geom.JO, geom.turn)
 
     def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
         r"""Predicted error at constant feed f (n,): :math:`|N J (K_1 q_s f + K_2 q_{ss} f^2 + K_3 q_{sss} f^3)|`."""
         K = self.K
-        J, d = self._frame(geom)
+        J, d = self.frame(geom)
         F = f[:, None]
         e = np.einsum("nik,nk->ni", J, K[:, 0] * geom.q1 * F + K[:, 1] * geom.q2 * F ** 2
                       + K[:, 2] * geom.q3 * F ** 3)
@@ -211,7 +212,7 @@ class ContourError(Constraint):
     def ratios(self, geom, kin):
         K1, K2, K3 = (self.K[:, i] for i in range(3))
         parts = [K1 * kin.v[m] + K2 * kin.a[m] + K3 * kin.j[m] for m in range(4)]  # (n, k) each
-        J, d = self._frame(geom)
+        J, d = self.frame(geom)
         E = [np.einsum("nik,nk->ni", J, p) for p in parts]  # workpiece-frame error (n, 3)
         N0 = E[0] - np.einsum("ni,ni->n", E[0], d)[:, None] * d
         eps = np.linalg.norm(N0, axis=1)

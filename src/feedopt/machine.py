@@ -313,9 +313,10 @@ def contour_model_problem(machine: Machine, model: str) -> str | None:
     for a in machine.axes:
         if a.num is None:
             return f"the two-axis model needs each axis's G(s) (plant + pid or closed_loop); {a.name} has only tracking"
-        dc = abs(np.polyval(a.num, 0.0) / np.polyval(a.den, 0.0))
-        if not abs(dc - 1.0) <= 1e-9:
-            return f"the two-axis model needs a unit DC gain; {a.name}'s G(0) is {dc:.6g}"
+        try:
+            servo.MagnitudeDefect(a.num, a.den)
+        except ValueError as exc:
+            return f"the two-axis model cannot use {a.name}'s G(s): {exc}"
     return None
 
 

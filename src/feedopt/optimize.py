@@ -49,6 +49,16 @@ class Problem:
     band: tuple = ()
     band_start: np.ndarray | None = None
     stats: dict = field(default_factory=dict)
+    #: grid points whose rows the LP always takes (the rest only where a ratio peaks)
+    on_uniform: np.ndarray | None = None
+    #: dense band of the quadrature design matrix and its first columns
+    quad_band: tuple = ()
+    #: upper bounds on the control points from the programmed and tangential feed caps
+    coef_cap: np.ndarray | None = None
+    #: what ``setup`` was called with, so the refinement can rebuild the grid
+    setup_args: tuple = ()
+    #: points added to the grid where a ratio peaked between grid points
+    extra_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def jet(self, coef):
         return tuple(M @ coef for M in self.B)
@@ -125,16 +135,15 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     start = np.clip(np.searchsorted(knots, s, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
     band = tuple(_band(M, start) for M in B)
     qstart = np.clip(np.searchsorted(knots, xq, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
-    prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start)
-    prob.setup_args = (path, machine, feed_cap_mm_s, spacing, c_start, programmed_feed)
-    prob.extra_s = np.zeros(0) if extra_s is None else np.asarray(extra_s, dtype=float)
-    prob.on_uniform = np.isin(s, uniform)
+    prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start,
+                   on_uniform=np.isin(s, uniform), quad_band=(_band(Bq, qstart), qstart),
+                   setup_args=(path, machine, feed_cap_mm_s, spacing, c_start, programmed_feed),
+                   extra_s=np.zeros(0) if extra_s is None else np.asarray(extra_s, dtype=float))
     # The programmed and tangential feed caps hold between grid points too: a B-spline lies
     # below its largest control point, so each control point stays under the least cap over
     # its support (at most one span of feed lost where a programmed F steps up).
     vcap = np.minimum(cap, machine.tangential.vmax)
     prob.coef_cap = _support_min(prob, vcap) ** 1.5
-    prob.quad_band = (_band(Bq, qstart), qstart)
     return prob
 
 
@@ -217,7 +226,7 @@ def _budgets(prob: Problem) -> tuple[np.ndarray, np.ndarray]:
     for c in prob.constraints:
         # (the two-axis model has no term in the tangential acceleration or jerk)
         if isinstance(c, ContourError):
-            J, d = (g.JP, g.tangent) if c.kind == "position" else (g.JO, g.turn)
+            J, d = c.frame(g)
             for col in (1, 2):
                 e = np.einsum("nik,nk->ni", J, K[:, col] * g.q1)
                 e = e - np.einsum("ni,ni->n", e, d)[:, None] * d
