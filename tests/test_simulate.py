@@ -12,7 +12,8 @@ from feedopt.cli import main
 from feedopt.feed import constant_feed_law
 from feedopt.machine import load_machine
 from feedopt.path import fit_path
-from feedopt.pipeline import RunOptions, compute, guarantee
+from feedopt.pipeline import RunOptions, compute
+from feedopt.verify import guarantee
 from feedopt.simulate import axis_response, closest_points, simulate_segment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,7 +82,7 @@ def test_guarantee_loop_tightens_an_optimistic_model():
     for sc in res.schedules:
         feed, sc.problem = optimize_segment(sc.segment.path, optimistic, programmed_feed=False)
         sc.set_feed(feed)
-    out = guarantee(true_machine, res.schedules, RunOptions(verify_rounds=6))
+    out = guarantee(true_machine, res.schedules, 6)
     assert out["rounds"] >= 1
     assert out["ok"], out
     assert out["max_contour_position_mm"] <= 0.020 and out["max_drive_ratio"] <= 1.01

@@ -101,7 +101,8 @@ def _row(task: Task, status: str, summary: dict | None = None, message: str = ""
     row = {"file": task.rel, "machine": task.machine, "status": status, "message": message, "outputs": None,
            "blocks": None, "cycle_time_programmed_s": None, "cycle_time_s": None, "saving": None,
            "max_contour_position_mm": None, "max_contour_orientation_rad": None,
-           "max_drive_ratio": None, "verified": None, "content_hash": None, "runtime_s": runtime_s}
+           "max_drive_ratio": None, "free_time_fraction": None, "verified": None, "content_hash": None,
+           "runtime_s": runtime_s}
     if summary:
         ver = summary.get("verified") or {}
         row.update(outputs=summary.get("outputs"), blocks=summary.get("blocks"),
@@ -111,7 +112,8 @@ def _row(task: Task, status: str, summary: dict | None = None, message: str = ""
         if ver:
             row.update(max_contour_position_mm=ver.get("max_contour_position_mm"),
                        max_contour_orientation_rad=ver.get("max_contour_orientation_rad"),
-                       max_drive_ratio=ver.get("max_drive_ratio"))
+                       max_drive_ratio=ver.get("max_drive_ratio"),
+                       free_time_fraction=ver.get("free_time_fraction"))
         else:
             pred = summary.get("predicted", {})
             row.update(max_contour_position_mm=pred.get("max_contour_position_mm"),

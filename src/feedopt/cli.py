@@ -13,6 +13,9 @@ import click
 from . import __version__
 from .errors import FeedoptError
 
+#: machine.TRACKING_MODELS, spelled out so that --help imports nothing heavy
+TRACKING_MODELS = ("response", "series", "maclaurin", "fitted")
+
 _INPUT_FORMATS = click.Choice(["csv", "apt", "gcode"])
 
 
@@ -97,11 +100,13 @@ _RUN_OPTIONS = [
     click.option("--line-numbers/--no-line-numbers", default=False, show_default=True),
     click.option("--no-header", is_flag=True, help="Omit the header comment."),
     click.option("--no-comments", is_flag=True, help="Omit comments passed through from the input."),
-    click.option("--tracking-model", type=click.Choice(["maclaurin", "fitted"]), default="maclaurin",
+    click.option("--tracking-model", type=click.Choice(TRACKING_MODELS), default="response",
                  show_default=True,
-                 help="K1..K3 of the analytic contour model: the series of each G(s) at s = 0, or fitted "
-                      "over the band of a sweep simulated through G(s) (less pessimistic; the servo "
-                      "simulation still has the last word)."),
+                 help="How the optimizer predicts each axis's tracking error: the loop's own response "
+                      "to the commanded motion (response), the K1..K3 series of each G(s) at s = 0 "
+                      "(series, the thesis; maclaurin is the same), or K1..K3 fitted over the band of a "
+                      "sweep simulated through G(s) (fitted). Axes given only as tracking K1..K3 keep "
+                      "the series; the servo simulation has the last word either way."),
     click.option("--contour-model", type=click.Choice(["series", "two-axis"]), default=None,
                  help="Analytic contour-error model (default: the machine file's contour.model, else "
                       "series): the K1..K3 series through the kinematic Jacobians, or Dong's two-axis "
@@ -160,6 +165,14 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
         _print_run_summary(summary)
 
 
+def _model_label(summary: dict) -> str:
+    """Which model the optimizer planned with, in words."""
+    if summary.get("contour_model") == "two-axis":
+        return "two-axis model (steady circle)"
+    tracking = (summary.get("tracking") or {}).get("model", "response")
+    return {"response": "servo-response model", "fitted": "fitted K1..K3 series"}.get(tracking, "K1..K3 series")
+
+
 def _print_run_summary(summary: dict) -> None:
     c = _console()
     t, tp_ = summary["cycle_time_s"], summary["cycle_time_programmed_s"]
@@ -172,8 +185,7 @@ def _print_run_summary(summary: dict) -> None:
     pred = summary["predicted"]
     ratios = sorted(pred["max_ratio"].items(), key=lambda kv: -kv[1])
     binding = ", ".join(f"{k} {v:.2f}" for k, v in ratios[:4])
-    model = {"two-axis": "two-axis, steady circle"}.get(summary.get("contour_model"), "K1..K3 series")
-    c.print(f"analytic model ({model}) predicts contour error {pred['max_contour_position_mm'] * 1000:.2f} um"
+    c.print(f"{_model_label(summary)} predicts contour error {pred['max_contour_position_mm'] * 1000:.2f} um"
             + (f", {pred['max_contour_orientation_rad'] * 1000:.3f} mrad" if pred["max_contour_orientation_rad"] else "")
             + f"; binding: {binding}")
     ver = summary.get("verified")
@@ -181,6 +193,7 @@ def _print_run_summary(summary: dict) -> None:
         c.print(f"simulated: contour {ver['max_contour_position_mm'] * 1000:.2f} um"
                 + (f", {ver['max_contour_orientation_rad'] * 1000:.3f} mrad" if ver["max_contour_orientation_rad"] else "")
                 + f", drive ratio {ver['max_drive_ratio']:.3f}, end overshoot {ver['end_overshoot_mm'] * 1000:.1f} um, "
+                f"free time {ver.get('free_time_fraction', 0.0) * 100:.1f}%, "
                 f"{ver['rounds']} guarantee round(s): {'[green]within limits[/]' if ver['ok'] else '[red]LIMIT EXCEEDED[/]'}")
     c.print(f"wrote {summary['outputs']['nc']}")
 
@@ -300,8 +313,8 @@ def inspect(input_path, machine_path, fmt, tcp, as_json, quiet):
 @_input_options
 @click.option("--plot", "png", type=click.Path(dir_okay=False), default=None,
               help="Write feed and contour error against s as a PNG (needs feedopt[plot]).")
-@click.option("--tracking-model", type=click.Choice(["maclaurin", "fitted"]), default="maclaurin",
-              show_default=True, help="K1..K3 of the optimised case's analytic model (as for run).")
+@click.option("--tracking-model", type=click.Choice(TRACKING_MODELS), default="response",
+              show_default=True, help="Tracking-error model of the optimised case (as for run).")
 @click.option("--contour-model", type=click.Choice(["series", "two-axis"]), default=None,
               help="Analytic contour model of the optimised case (as for run).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON on stdout.")
@@ -336,17 +349,18 @@ def compare(input_path, machine_path, fmt, tcp, png, tracking_model, contour_mod
 
         t = Table(title=f"{res['input']} on {res['machine']} (simulated)")
         for col in ("case", "feed [mm/s]", "cycle [s]", "time [pu]", "contour [um]", "error [pu]",
-                    "orientation [mrad]", "drive ratio", "within limits"):
+                    "orientation [mrad]", "drive ratio", "free time", "within limits"):
             t.add_column(col, justify="right")
         for c in res["cases"]:
             if "cycle_time_s" not in c:
-                t.add_row(c["case"], "-", "-", "-", "-", "-", "-", "-", "no feed found")
+                t.add_row(c["case"], "-", "-", "-", "-", "-", "-", "-", "-", "no feed found")
                 continue
+            verdict = "yes" if c["ok"] else ("contour only" if c["contour_ok"] else "no")
             t.add_row(c["case"], "-" if c["feed_mm_s"] is None else f"{c['feed_mm_s']:.2f}",
                       f"{c['cycle_time_s']:.3f}", f"{c['time_per_unit']:.2f}",
                       f"{c['max_contour_position_mm'] * 1000:.2f}", f"{c['error_per_unit']:.2f}",
                       f"{c['max_contour_orientation_rad'] * 1000:.3f}", f"{c['max_drive_ratio']:.3f}",
-                      "yes" if c["ok"] else "no")
+                      f"{c['free_time_fraction'] * 100:.1f}%", verdict)
         _console().print(t)
         if png:
             _console().print(f"wrote {png}" if plotted else "no plot: install feedopt\\[plot] (matplotlib)")
@@ -477,7 +491,8 @@ def _print_batch_table(summary: dict, runtime_s: float, jobs: int) -> None:
 
     table = Table(title=f"feedopt batch: {summary['totals']['files']} file(s), {jobs} job(s), {runtime_s:.1f} s")
     for col, just in (("file", "left"), ("blocks", "right"), ("cycle time s", "right"), ("saving", "right"),
-                      ("contour um", "right"), ("orient mrad", "right"), ("drive", "right"), ("status", "left")):
+                      ("contour um", "right"), ("orient mrad", "right"), ("drive", "right"), ("free", "right"),
+                      ("status", "left")):
         table.add_column(col, justify=just)
     for r in summary["files"]:
         times = ("-" if r["cycle_time_s"] is None
@@ -487,7 +502,9 @@ def _print_batch_table(summary: dict, runtime_s: float, jobs: int) -> None:
         cori = None if r["max_contour_orientation_rad"] is None else r["max_contour_orientation_rad"] * 1000
         status = r["status"] + (f": {r['message']}" if r["status"] not in ("ok", "skipped") and r["message"] else "")
         table.add_row(r["file"], num(r["blocks"], "d"), times, saving, num(cpos, ".2f"), num(cori, ".3f"),
-                      num(r["max_drive_ratio"], ".3f"), status)
+                      num(r["max_drive_ratio"], ".3f"),
+                      "-" if r.get("free_time_fraction") is None else f"{r['free_time_fraction'] * 100:.1f}%",
+                      status)
     _console().print(table)
     t = summary["totals"]
     _console().print(f"{t['ok']} ok, {t['skipped']} skipped, {t['limit']} over a limit, {t['error']} failed, "

@@ -11,6 +11,11 @@ import numpy as np
 from .feed import constant_feed_law
 from .pipeline import RunOptions, compute
 from .simulate import simulate_segment
+from .verify import free_time, limit_ratios, verify_schedules
+
+#: a drive ratio up to this passes, as in the guarantee loop (finite differences of sampled
+#: commands)
+DRIVE_TOL = 1.01
 
 
 def _uniform(res, feed_mm_s: float | None):
@@ -26,21 +31,32 @@ def _uniform(res, feed_mm_s: float | None):
             v = feed_mm_s
         law = constant_feed_law(sc.segment.path.length_mm, v, m.tangential.amax, m.tangential.jmax,
                                 m.servo_period_s)
-        out.append((v, law, simulate_segment(m, sc.segment.path, law, sc.segment.c_start)))
+        out.append((v, law, simulate_segment(m, sc.segment.path, law, sc.segment.c_start), _cap(sc)))
     return out
 
 
+def _cap(sc):
+    """The programmed-feed cap the schedule's problem was set up with."""
+    return sc.problem.setup_args[2] if sc.problem.setup_args else None
+
+
 def _figures(name: str, runs, machine) -> dict:
-    t = float(sum(law.duration_s for _, law, _ in runs))
-    pos = max(float(sim.contour_mm.max()) for _, _, sim in runs)
-    ori = max(float(sim.orientation_rad.max()) for _, _, sim in runs)
-    drive = max(float(max(v.max() for v in sim.drive_ratio.values())) for _, _, sim in runs)
-    over = max(float(sim.overshoot_mm.max()) for _, _, sim in runs)
-    feeds = [v for v, _, _ in runs if v is not None]
+    """Simulated figures of one case. ``ok`` means within every limit: contour, orientation
+    and the drives (the same 1% as the guarantee loop); ``contour_ok`` the contour limits only
+    (what the uniform-slow bisection asks of a feed)."""
+    t = float(sum(law.duration_s for _, law, _, _ in runs))
+    pos = max(float(sim.contour_mm.max()) for _, _, sim, _ in runs)
+    ori = max(float(sim.orientation_rad.max()) for _, _, sim, _ in runs)
+    drive = max(float(max(v.max() for v in sim.drive_ratio.values())) for _, _, sim, _ in runs)
+    over = max(float(sim.overshoot_mm.max()) for _, _, sim, _ in runs)
+    feeds = [v for v, _, _, _ in runs if v is not None]
+    free = [free_time(limit_ratios(sim, law, machine, cap)) for _, law, sim, cap in runs]
+    contour_ok = pos <= machine.contour_position_mm and ori <= machine.contour_orientation_rad
     return {"case": name, "feed_mm_s": min(feeds) if feeds else None, "cycle_time_s": t,
             "max_contour_position_mm": pos, "max_contour_orientation_rad": ori,
             "max_drive_ratio": drive, "end_overshoot_mm": over,
-            "ok": pos <= machine.contour_position_mm and ori <= machine.contour_orientation_rad}
+            "free_time_fraction": sum(f for f, _ in free) / max(sum(n for _, n in free), 1),
+            "contour_ok": contour_ok, "ok": contour_ok and drive <= DRIVE_TOL}
 
 
 def compare(input_path: str | Path, machine_path: str | Path, opts: RunOptions = RunOptions(),
@@ -54,15 +70,15 @@ def compare(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     m = res.machine
     fast_runs = _uniform(res, None)
     fast = _figures("uniform fast", fast_runs, m)
-    lo, hi = 0.0, max(v for v, _, _ in fast_runs)
+    lo, hi = 0.0, max(run[0] for run in fast_runs)
     best = None
-    if fast["ok"]:
+    if fast["contour_ok"]:
         best, lo = fast_runs, hi
     else:
         while hi - lo > rel_tol * hi:
             mid = 0.5 * (lo + hi)
             runs = _uniform(res, mid)
-            if _figures("", runs, m)["ok"]:
+            if _figures("", runs, m)["contour_ok"]:
                 lo, best = mid, runs
             else:
                 hi = mid
@@ -70,11 +86,10 @@ def compare(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                 break
     slow = _figures("uniform slow", best, m) if best else {"case": "uniform slow", "ok": False}
     sims = []
-    from .simulate import verify_schedules
 
     ver = verify_schedules(m, res.schedules, opts.end_overshoot_limit_mm)
     for sc, sim in zip(res.schedules, ver.sims):
-        sims.append((None, sc.law, sim))
+        sims.append((None, sc.law, sim, _cap(sc)))
     opt = _figures("optimized", sims, m)
     opt["feed_mm_s"] = max(float(sc.law.feed_mm_s.max()) for sc in res.schedules)
     cases = [fast, slow, opt]
@@ -103,7 +118,7 @@ def plot(result: dict, png: Path) -> bool:
             continue
         s_off = 0.0
         S, F, SE, E = [], [], [], []
-        for _, law, sim in runs:
+        for _, law, sim, _ in runs:
             S.append(law.s_mm + s_off)
             F.append(law.feed_mm_s)
             SE.append(sim.s_ref + s_off)

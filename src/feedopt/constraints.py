@@ -89,6 +89,10 @@ class Kinematic:
     v: tuple
     a: tuple
     j: tuple
+    #: the feed jet itself (the response model times the grid intervals from it)
+    h: np.ndarray | None = None
+    h1: np.ndarray | None = None
+    h2: np.ndarray | None = None
 
 
 def kinematic(geom: GridGeometry, h, h1, h2) -> Kinematic:
@@ -111,7 +115,7 @@ def kinematic(geom: GridGeometry, h, h1, h2) -> Kinematic:
          2 * q3 * C(h) + 2 * q2 * C(h1) + q1 * C(jt[1]),
          2 * q2 * C(h) + q1 * C(jt[2]),
          q1 * C(jt[3]))
-    return Kinematic(f, df, at, jt, v, a, j)
+    return Kinematic(f, df, at, jt, v, a, j, np.asarray(h), np.asarray(h1), np.asarray(h2))
 
 
 @dataclass(frozen=True)
@@ -124,6 +128,9 @@ class Ratios:
     dh1: np.ndarray
     dh2: np.ndarray
     signed: bool
+    #: for non-local constraints (the response model): d value / d coef over a window's
+    #: control points, (n, nw), in place of the pointwise partials
+    jac: np.ndarray | None = None
 
 
 class Constraint:
@@ -279,6 +286,63 @@ class TwoAxisContourError(Constraint):
         return _r([self.family], (eps, de_df * kin.df, z, z), lim, False)
 
 
+class ResponseContour(ContourError):
+    r"""Contour error from the loops' own response (response.py), position or orientation.
+
+    The axis tracking errors :math:`e_q` are the servo model's response to the commanded
+    motion along the time law, from rest at the segment start; the contour error is their
+    part normal to the path (or to the tool axis's turn) through the Jacobians, as in
+    :class:`ContourError`. Not pointwise: a window of the optimizer evaluates it from the
+    state at its entry, with a dense Jacobian (``Ratios.jac``) over its control points.
+    """
+
+    nonlocal_ = True
+
+    def __init__(self, kind: str, machine: Machine, response):
+        super().__init__(kind, machine)
+        self.response = response
+
+    def _normal(self, geom: GridGeometry, e: np.ndarray):
+        """Contour error (n,) of axis errors e (n, k), its normal vector and the Jacobian."""
+        J, d = self.frame(geom)
+        E = np.einsum("nik,nk->ni", J, e)
+        N0 = E - np.einsum("ni,ni->n", E, d)[:, None] * d
+        return np.linalg.norm(N0, axis=1), N0, J
+
+    def map_errors(self, geom: GridGeometry, e: np.ndarray, dE: np.ndarray | None = None) -> Ratios:
+        """Ratios from axis errors e (n, k) and, if given, their sensitivities dE (n, nw, k)."""
+        eps, N0, J = self._normal(geom, e)
+        scale = geom.scale_position if self.kind == "position" else geom.scale_orientation
+        lim = self.limit if scale is None else self.limit * scale
+        jac = None
+        if dE is not None:
+            u = np.where(eps[:, None] > 0, N0 / np.where(eps > 0, eps, 1.0)[:, None], 0.0)
+            # d|N e| = u . (N de) = u . de, as u lies in the normal plane
+            w = np.einsum("ni,nik->nk", u, J)
+            jac = (dE @ w[:, :, None])[..., 0] / np.broadcast_to(lim, eps.shape)[:, None]
+        z = np.zeros((eps.size, 1))
+        return Ratios((self.family,), (eps / lim)[:, None], z, z, z, False, jac)
+
+    def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
+        """Predicted error (n,) where every point runs at its own feed f as if it were constant
+        (no feed-change terms), filtered along the path from rest: the feasible start's cap."""
+        h = np.maximum(f, 0.0) ** 1.5
+        z = np.zeros_like(h)
+        kin = kinematic(geom, h, z, z)
+        x, _ = self.response.states(geom.s, h, z, kin)
+        e = self.response.errors(x, kin, geom.q, geom.q[0])
+        return self._normal(geom, e)[0]
+
+    def ratios(self, geom, kin):
+        # the whole segment from rest: the states are shared by position and orientation
+        cached = getattr(kin, "_response_errors", None)
+        if cached is None:
+            x, _ = self.response.states(geom.s, kin.h, kin.h1, kin)
+            cached = self.response.errors(x, kin, geom.q, geom.q[0])
+            kin._response_errors = cached
+        return self.map_errors(geom, cached)
+
+
 def build_constraints(machine: Machine, programmed_feed: bool = True) -> list[Constraint]:
     """Every constraint kind that applies to this machine."""
     out: list[Constraint] = [TangentialLimit(k, getattr(machine.tangential, f))
@@ -286,10 +350,19 @@ def build_constraints(machine: Machine, programmed_feed: bool = True) -> list[Co
     if programmed_feed:
         out.append(ProgrammedFeed())
     out += [AxisLimit(k, machine) for k in ("velocity", "acceleration", "jerk")]
-    out.append(TwoAxisContourError(machine) if machine.contour_model == "two-axis"
-               else ContourError("position", machine))
+    kinds = ["position"]
     if machine.kinematics.five_axis and np.isfinite(machine.contour_orientation_rad):
-        out.append(ContourError("orientation", machine))
+        kinds.append("orientation")
+    if machine.contour_model == "two-axis":
+        out.append(TwoAxisContourError(machine))
+        kinds.remove("position")
+    if machine.tracking_model == "response" and any(a.num is not None for a in machine.axes):
+        from .response import Response, modal_system
+
+        resp = Response(modal_system(machine))
+        out += [ResponseContour(k, machine, resp) for k in kinds]
+    else:
+        out += [ContourError(k, machine) for k in kinds]
     return out
 
 

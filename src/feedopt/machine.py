@@ -92,6 +92,9 @@ class Machine:
     servo_period_s: float
     #: analytic contour-error model, one of CONTOUR_MODELS
     contour_model: str = "series"
+    #: how the optimizer predicts each axis's tracking error: "response" (the loop's own
+    #: response along the time law, response.py) or "series" (K1..K3, MODEL.md section 3)
+    tracking_model: str = "response"
 
     def axis(self, name: str) -> Axis:
         for a in self.axes:
@@ -331,6 +334,22 @@ def with_contour_model(machine: Machine, model: str | None) -> Machine:
     if problem:
         raise FeedoptError(f"{machine.source}: {problem}")
     return replace(machine, contour_model=model)
+
+
+#: --tracking-model choices: the loop's response, the Maclaurin series (two names), fitted K
+TRACKING_MODELS = ("response", "series", "maclaurin", "fitted")
+
+
+def with_tracking_model(machine: Machine, model: str) -> Machine:
+    """The machine as the optimizer should predict its tracking errors with ``model`` (one of
+    TRACKING_MODELS): "fitted" replaces K1..K3 by a band fit and plans with the series."""
+    if model not in TRACKING_MODELS:
+        raise FeedoptError(f"unknown tracking model {model!r} (expected one of {', '.join(TRACKING_MODELS)})")
+    if model == "fitted":
+        from .identify import band_fitted_machine
+
+        machine = band_fitted_machine(machine)
+    return replace(machine, tracking_model="response" if model == "response" else "series")
 
 
 def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:

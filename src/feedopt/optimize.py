@@ -23,6 +23,7 @@ GRID_PER_SPAN = 6
 FACTOR = 0.5
 MIN_SPACING_MM = 0.25
 ROW_THRESHOLD = 0.5
+NONLOCAL_THRESHOLD, NONLOCAL_STRIDE = 0.3, 3
 RHO_MAX = 0.5
 RHO_GROW = 1.5
 #: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
@@ -62,6 +63,25 @@ class Problem:
 
     def jet(self, coef):
         return tuple(M @ coef for M in self.B)
+
+    @property
+    def nonlocal_constraints(self) -> list:
+        """The constraints a window evaluates from its entry state (the response model)."""
+        return [c for c in self.constraints if getattr(c, "nonlocal_", False)]
+
+    def response_states(self, coef) -> tuple[np.ndarray, np.ndarray]:
+        """Modal states of the response model at every grid point, and the time [s] at each."""
+        from .constraints import kinematic
+
+        c = self.nonlocal_constraints[0]
+        h, h1, h2 = self.jet(coef)
+        h = np.maximum(h, 0.0)
+        kin = kinematic(self.geom, h, h1, h2)
+        x, aux = c.response.states(self.geom.s, h, h1, kin, want=False)
+        from .response import _interval_times
+
+        dt, _ = _interval_times(self.geom.s, h, h1, True, True)
+        return x, np.concatenate([[0.0], np.cumsum(dt)])
 
     def ratios(self, coef) -> list[Ratios]:
         h, h1, h2 = self.jet(coef)
@@ -326,11 +346,25 @@ def _band_eval(band: np.ndarray, start: np.ndarray, coef: np.ndarray) -> np.ndar
 class _Window:
     """The part of the problem that control points lo..hi-1 influence."""
 
-    def __init__(self, prob: Problem, lo: int, hi: int):
+    def __init__(self, prob: Problem, lo: int, hi: int, coef: np.ndarray | None = None):
         self.prob, self.lo, self.hi = prob, lo, hi
         w = FEED_DEGREE
         st = prob.band_start
         self.g = np.flatnonzero((st + w >= lo) & (st < hi))
+        self.nonlocal_ = prob.nonlocal_constraints
+        if self.nonlocal_:
+            # The response model has memory: the window starts at the last grid point its
+            # control points do not move (its state is fixed) and reaches past the last one
+            # they move by the loops' memory, where the error they cause has died away.
+            x, t = prob.response_states(coef)
+            memory = 5.0 / max(self.nonlocal_[0].response.sys.slowest_rate, 1e-9)
+            g0 = max(int(self.g[0]) - 1, 0)
+            g1 = int(self.g[-1])
+            g_end = int(min(np.searchsorted(t, t[g1] + memory, side="right"), t.size - 1))
+            self.g = np.arange(g0, max(g_end, g1) + 1)
+            self.x_entry = x[g0]
+            self.at_start, self.at_end = g0 == 0, self.g[-1] == t.size - 1
+            self.q_start = prob.geom.q[0]
         self.geom = prob.geom.subset(self.g)
         self.band = tuple(B[self.g] for B in prob.band)
         self.start = st[self.g]
@@ -341,9 +375,22 @@ class _Window:
         self.on_uniform = prob.on_uniform[self.g]
         self.coef_cap = prob.coef_cap[lo:hi]
 
-    def ratios(self, coef):
+    def ratios(self, coef, jac: bool = False):
+        """Every constraint's ratios on the window's grid points; with ``jac`` the non-local
+        ones carry their dense Jacobian over the window's control points."""
+        from .constraints import kinematic
+
         h, h1, h2 = (_band_eval(B, self.start, coef) for B in self.band)
-        return evaluate(self.prob.constraints, self.geom, np.maximum(h, 0.0), h1, h2)
+        h = np.maximum(h, 0.0)
+        kin = kinematic(self.geom, h, h1, h2)
+        out = [c.ratios(self.geom, kin) for c in self.prob.constraints if not getattr(c, "nonlocal_", False)]
+        if self.nonlocal_:
+            resp = self.nonlocal_[0].response
+            x, aux = resp.states(self.geom.s, h, h1, kin, self.x_entry, self.at_start, self.at_end, want=jac)
+            e = resp.errors(x, kin, self.geom.q, self.q_start)
+            dE = resp.sensitivities(aux, x, kin, self.band, self.start, self.lo, self.hi - self.lo) if jac else None
+            out += [c.map_errors(self.geom, e, dE) for c in self.nonlocal_]
+        return out
 
     def worst(self, coef) -> float:
         return max(float(np.abs(r.value).max()) if r.value.size else 0.0 for r in self.ratios(coef))
@@ -378,6 +425,7 @@ class _Window:
         """Linearised rows of the limits near binding: at the uniform grid points, where a
         ratio peaks between them, and where an earlier step broke a limit (``forced``)."""
         vals, starts, rhs = [], [], []
+        dense, dense_rhs = [], []
         B0, B1, B2 = self.band
         for r in rs:
             for m in range(r.value.shape[1]):
@@ -388,23 +436,42 @@ class _Window:
                     # they peak: elsewhere their rows nearly repeat their neighbours'.
                     zp = np.pad(z, 1, mode="edge")
                     peak = (z >= zp[:-2]) & (z >= zp[2:])
-                    sel = np.flatnonzero((z > threshold) & (self.on_uniform | peak | forced))
-                    if sel.size:
+                    if r.jac is not None:
+                        # A filtered error moves wherever a step changes the motion before it,
+                        # so points further from their limit get rows too; it is smooth along
+                        # the grid, so every NONLOCAL_STRIDE-th point and the peaks suffice.
+                        every = np.arange(z.size) % NONLOCAL_STRIDE == 0
+                        sel = np.flatnonzero((z > NONLOCAL_THRESHOLD) & (every | peak | forced))
+                    else:
+                        sel = np.flatnonzero((z > threshold) & (self.on_uniform | peak | forced))
+                    if sel.size and r.jac is not None:
+                        rows_ = sign * r.jac[sel]
+                        keep = np.any(rows_ != 0.0, axis=1)
+                        dense.append(rows_[keep])
+                        dense_rhs.append(1.0 - z[sel][keep])
+                    elif sel.size:
                         vals.append(sign * (r.dh[sel, m][:, None] * B0[sel] + r.dh1[sel, m][:, None] * B1[sel]
                                             + r.dh2[sel, m][:, None] * B2[sel]))
                         starts.append(self.start[sel])
                         rhs.append(1.0 - sign * y[sel])
-        if not vals:
+        blocks, rhs_all = [], []
+        if vals:
+            V = np.vstack(vals)
+            cols = np.concatenate(starts)[:, None] + np.arange(FEED_DEGREE + 1) - self.lo
+            inside = (cols >= 0) & (cols < self.hi - self.lo)
+            V = np.where(inside, V, 0.0)
+            cols = np.clip(cols, 0, self.hi - self.lo - 1)
+            A = sparse.csr_matrix((V.ravel(), cols.ravel(), np.arange(0, V.size + 1, FEED_DEGREE + 1)),
+                                  shape=(V.shape[0], self.hi - self.lo))
+            A.sum_duplicates()
+            blocks.append(A)
+            rhs_all.append(np.concatenate(rhs))
+        if dense and sum(d.shape[0] for d in dense):
+            blocks.append(sparse.csr_matrix(np.vstack(dense)))
+            rhs_all.append(np.concatenate(dense_rhs))
+        if not blocks:
             return None, None
-        V = np.vstack(vals)
-        cols = np.concatenate(starts)[:, None] + np.arange(FEED_DEGREE + 1) - self.lo
-        inside = (cols >= 0) & (cols < self.hi - self.lo)
-        V = np.where(inside, V, 0.0)
-        cols = np.clip(cols, 0, self.hi - self.lo - 1)
-        A = sparse.csr_matrix((V.ravel(), cols.ravel(), np.arange(0, V.size + 1, FEED_DEGREE + 1)),
-                              shape=(V.shape[0], self.hi - self.lo))
-        A.sum_duplicates()
-        return A, np.concatenate(rhs)
+        return sparse.vstack(blocks).tocsr(), np.concatenate(rhs_all)
 
 
 def _polished(win: _Window, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -428,9 +495,14 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
     small = 0
     # grid points whose rows the LP needs although they are not peaks: those a step broke
     forced = np.zeros(win.g.size, dtype=bool)
+    rs = None
     for _ in range(max_iter):
         stats["lp"] = stats.get("lp", 0) + 1
-        A, b = win.rows(win.ratios(coef), ROW_THRESHOLD, forced)
+        if rs is None:
+            # linearised at the iterate: only an accepted step moves it (a rejected or broken
+            # trial solves again from the same ratios and Jacobians)
+            rs = win.ratios(coef, jac=True)
+        A, b = win.rows(rs, ROW_THRESHOLD, forced)
         c = coef[lo:hi]
         width = rho * np.maximum(c, 0.05 * scale)
         lower = np.maximum(-width, -c)
@@ -474,7 +546,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             worst = float(pointwise.max())
         if accepted:
             gain = (T - T_new) / max(T, 1e-300)
-            coef, T, grad = trial, T_new, grad_new
+            coef, T, grad, rs = trial, T_new, grad_new, None
             rho = min(RHO_MAX, rho * (RHO_GROW if step == 1.0 else 1.0))
             small = small + 1 if gain < tol else 0
             if small >= 2:
@@ -487,7 +559,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
 
 
 def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4,
-          margin: float = 0.01, window: int = 120, overlap: int = 40, sweeps: int = 3,
+          margin: float = 0.01, window: int | None = None, overlap: int | None = None, sweeps: int = 3,
           only: np.ndarray | None = None) -> np.ndarray:
     """Improve a feasible feed by SLP over overlapping windows of control points.
 
@@ -498,6 +570,11 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     """
     n = prob.n_coef
     stats = prob.stats
+    # The response model's rows are dense over a window and its grid reaches a loop memory
+    # past it: smaller windows cost less per LP than they add in windows.
+    if window is None:
+        window, overlap = (60, 20) if prob.nonlocal_constraints else (120, 40)
+    overlap = window // 3 if overlap is None else overlap
     T0 = prob.time(coef)[0]
     history = [T0]
     stride = max(window - overlap, 1)
@@ -507,7 +584,7 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
         starts = [st for st in starts if only[st:min(n, st + window)].any()]
     for sweep in range(sweeps):
         for st in starts:
-            win = _Window(prob, st, min(n, st + window))
+            win = _Window(prob, st, min(n, st + window), coef)
             coef = _solve_window(win, coef, max_iter, tol, margin, stats)
         T = prob.time(coef)[0]
         history.append(T)
@@ -529,11 +606,24 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
     t = np.arange(1, sub) / sub
     s = (s0[:-1, None] + np.diff(s0)[:, None] * t).ravel()
     path, machine, cap, _, c_start, _ = prob.setup_args
-    capv = cap(s) if callable(cap) else np.broadcast_to(cap, s.shape)
-    geom = grid_geometry(path, machine, s, capv, c_start=c_start)
-    h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s))
+    # the response model runs from rest along the whole grid: evaluate on the grid and the
+    # points between together (a pointwise model gives the same values either way)
+    s_all = np.concatenate([s0, s])
+    order = np.argsort(s_all, kind="stable")
+    s_all = s_all[order]
+    capv = cap(s_all) if callable(cap) else np.broadcast_to(cap, s_all.shape)
+    geom = grid_geometry(path, machine, s_all, capv, c_start=c_start)
+    for name in ("scale_position", "scale_orientation", "scale_drive"):
+        # the guarantee loop's local scales hold between grid points as at their neighbours
+        scale = getattr(prob.geom, name)
+        if scale is not None:
+            getattr(geom, name)[:] = np.interp(s_all, s0, scale)
+    h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s_all))
     rs = evaluate(prob.constraints, geom, np.maximum(h, 0.0), h1, h2)
-    worst = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1).reshape(-1, sub - 1)
+    worst_all = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+    inv = np.empty_like(order)
+    inv[order] = np.arange(order.size)
+    worst = worst_all[inv[s0.size:]].reshape(-1, sub - 1)
     prob.stats["_between_max"] = float(worst.max()) if worst.size else 0.0
     k = worst.argmax(axis=1)
     rows = np.flatnonzero(worst[np.arange(k.size), k] > 1.0 + tol)

@@ -20,8 +20,9 @@ from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .schedule import Schedule, schedule_segment
+from .verify import guarantee
 from .kinematics import axes_jet
-from .machine import Machine, load_machine, with_contour_model
+from .machine import Machine, load_machine, with_contour_model, with_tracking_model
 from .path import PathSpline, corner_indices, fit_path, polyline_deviation
 from .toolpath import FEED, Toolpath
 
@@ -199,9 +200,10 @@ class RunOptions:
     verify: bool = True
     verify_rounds: int = 6
     end_overshoot_limit_mm: float | None = None
-    #: "maclaurin": K1..K3 from the series of each G(s) at s = 0 (MODEL.md); "fitted": fitted
-    #: over the band of an excitation simulated through G(s) (see identify.band_fitted_machine)
-    tracking_model: str = "maclaurin"
+    #: "response": each loop's own response along the time law (response.py); "series" (or
+    #: "maclaurin"): K1..K3 from the series of each G(s) at s = 0 (MODEL.md); "fitted": K1..K3
+    #: fitted over the band of an excitation simulated through G(s) (identify.band_fitted_machine)
+    tracking_model: str = "response"
     #: analytic contour model: None keeps the machine file's ``contour.model``; "series"
     #: (K1..K3 through the Jacobians) or "two-axis" (Dong's steady circle, xy/xyz machines)
     contour_model: str | None = None
@@ -322,130 +324,12 @@ def build_events(tp: Toolpath, machine: Machine, q_all: np.ndarray, segs: list[S
     return events, clamped
 
 
-def _snapshot(scheds: list[Schedule]) -> list:
-    return [(sc.feed.coef.copy() if sc.feed is not None else None, sc.problem.geom.scale_position.copy(),
-             sc.problem.geom.scale_orientation.copy(), sc.problem.geom.scale_drive.copy()) for sc in scheds]
-
-
-def _restore_snapshot(scheds: list[Schedule], snap: list) -> None:
-    from .feed import FeedSpline
-
-    for sc, (coef, sp, so, sd) in zip(scheds, snap):
-        g = sc.problem.geom
-        g.scale_position[:], g.scale_orientation[:], g.scale_drive[:] = sp, so, sd
-        if coef is not None:
-            sc.set_feed(FeedSpline(sc.problem.knots, coef, sc.feed.length_mm))
-
-
-def guarantee(machine: Machine, scheds: list[Schedule], opts: RunOptions) -> dict:
-    """Make the schedule hold on the servo simulation, and as fast as the simulation allows.
-
-    Simulate; where the true contour error (or a drive signal) exceeds its limit, tighten that
-    limit locally by the measured ratio and re-optimise only the windows concerned. Where the
-    analytic model proves pessimistic (simulated error well inside the limit where the model
-    binds), relax its limit locally by the measured slack, at most 2x a round, and re-optimise.
-    Repeat for ``opts.verify_rounds`` rounds; the fastest schedule the simulation accepted is
-    kept (the optimised one, if none passed, is reported as failing).
-    """
-    from .feed import FeedSpline
-    from .optimize import GRID_PER_SPAN, _support_min, restore, solve
-    from .simulate import verify_schedules
-
-    unverified = float(sum(sc.duration_s for sc in scheds))
-    ver = verify_schedules(machine, scheds, opts.end_overshoot_limit_mm)
-    best = (unverified, _snapshot(scheds), ver) if ver.summary["ok"] else None
-    rounds = tightened = relaxed = 0
-    span = GRID_PER_SPAN
-
-    def spread(fac, op):
-        padded = np.pad(fac, span, mode="edge")
-        return op.reduce([padded[i: i + fac.size] for i in range(2 * span + 1)])
-
-    while rounds < opts.verify_rounds:
-        ok = ver.summary["ok"]
-        changed = False
-        for k, sc in enumerate(scheds):
-            if sc.feed is None:
-                continue
-            prob = sc.problem
-            rp, ro = ver.grid_ratio_position[k], ver.grid_ratio_orientation[k]
-            rd = np.where(ver.grid_ratio_drive[k] > 1.005, ver.grid_ratio_drive[k], 0.0)
-            bad = (rp > 1.0) | (ro > 1.0) | (rd > 1.0)
-            if bad.any():
-                pred = sc.predictions()
-                for ratio, scale, keep, name in ((rp, prob.geom.scale_position, 0.97, "contour_position"),
-                                                 (ro, prob.geom.scale_orientation, 0.97, "contour_orientation"),
-                                                 (rd, prob.geom.scale_drive, 0.995, None)):
-                    fac = keep / np.maximum(ratio, 1e-12)
-                    if name in pred:
-                        # Where the model predicts less than its limit, the limit must come down
-                        # to the prediction first, or the tightened limit would not bind at all.
-                        fac = fac * np.clip(pred[name], 0.5, 1.0)
-                    scale *= spread(np.where(ratio > 1.0, fac, 1.0), np.minimum)
-                coef, _ = restore(prob, sc.feed.coef)
-                # re-optimise the windows around the violations and wherever the repair had
-                # to lower the feed (its last resort scales the whole segment down)
-                only = (_support_min(prob, (~bad).astype(float)) == 0.0) | (coef < sc.feed.coef * (1 - 1e-9))
-                tightened += 1
-            elif ok:
-                pred = sc.predictions()
-                mark = np.zeros(prob.geom.s.size, dtype=bool)
-                for ratio, scale, name in ((rp, prob.geom.scale_position, "contour_position"),
-                                           (ro, prob.geom.scale_orientation, "contour_orientation")):
-                    if name not in pred:
-                        continue
-                    binding = pred[name] > 0.9
-                    slack = binding & (ratio < 0.9)
-                    if not slack.any():
-                        continue
-                    # the smallest slack around each point, so a relaxed limit never reaches
-                    # into a neighbourhood the simulation found tight
-                    fac = spread(np.clip(0.95 / np.maximum(ratio, 1e-3), 1.0, 2.0), np.minimum)
-                    fac = np.where(slack, fac, 1.0)
-                    scale *= fac
-                    np.minimum(scale, 20.0, out=scale)
-                    mark |= fac > 1.0
-                if not mark.any():
-                    continue
-                coef = sc.feed.coef
-                only = _support_min(prob, (~mark).astype(float)) == 0.0
-                relaxed += 1
-            else:
-                continue
-            coef = solve(prob, coef, only=only)
-            before = (sc.feed, sc.duration_s)
-            sc.set_feed(FeedSpline(prob.knots, coef, sc.feed.length_mm))
-            if not np.isfinite(sc.duration_s) or sc.duration_s > 2.0 * before[1]:
-                # a repair that collapses the feed is worse than the fault it repairs: keep the
-                # segment as it was and leave it to the report
-                sc.set_feed(before[0])
-                continue
-            changed = True
-        if not changed:
-            break
-        rounds += 1
-        ver = verify_schedules(machine, scheds, opts.end_overshoot_limit_mm)
-        T = float(sum(sc.duration_s for sc in scheds))
-        if ver.summary["ok"] and (best is None or T < best[0]):
-            best = (T, _snapshot(scheds), ver)
-    if best is not None:
-        _restore_snapshot(scheds, best[1])
-        ver = best[2]
-    out = dict(ver.summary)
-    out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, cycle_time_unverified_s=unverified,
-               loop_cost_s=float(sum(sc.duration_s for sc in scheds)) - unverified)
-    return out
-
-
 def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions = RunOptions()) -> Result:
     """Read, fit, schedule and block a toolpath; nothing is written."""
     t0 = time.perf_counter()
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp)
     machine = with_contour_model(machine, opts.contour_model)
-    if opts.tracking_model == "fitted":
-        from .identify import band_fitted_machine
-
-        machine = band_fitted_machine(machine)
+    machine = with_tracking_model(machine, opts.tracking_model)
     segs = fit_segments(tp, machine, smoothing_mm=opts.smoothing_mm,
                         corner_angle_deg=opts.corner_angle_deg)
     kin = machine.kinematics
@@ -456,7 +340,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     inverse_time = five and feed_mode == "inverse-time"
     q_all = machine_axes_all(tp, machine, segs)
     scheds = schedule_all(tp, machine, segs, opts)
-    verified = guarantee(machine, scheds, opts) if opts.verify else None
+    verified = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm)
+                if opts.verify else None)
     prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
     bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
@@ -563,7 +448,7 @@ def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
     the same machine) than the one the schedule was made for. Returns the updated summary.
     """
     from .io.reports import dumps
-    from .simulate import verify_schedules
+    from .verify import verify_schedules
 
     p = Path(summary_path)
     try:

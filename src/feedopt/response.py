@@ -1,0 +1,343 @@
+r"""The servo's own response as a contour-error model: each loop's tracking error is a causal
+filter of its commanded motion, run along the optimizer's time law on its grid in s.
+
+For a closed loop G(s) with unit DC gain the error transfer function factors as
+
+.. math::
+
+    E(s) = (1 - G(s)) Q(s) = H(s)\,[s^m Q(s)], \qquad
+    H(s) = \frac{(\mathrm{den}(s) - \mathrm{num}(s)) / s^m}{\mathrm{den}(s)}
+         = \sum_i \frac{r_i}{s - p_i},
+
+with m = 2 for type-2 loops (plant + PID: the error is a filtered acceleration) and m = 1
+otherwise (a filtered velocity). Each mode obeys :math:`\dot x_i = p_i x_i + u(t)`,
+:math:`e = \sum_i \mathrm{Re}\, r_i x_i`. Between two grid points the input u is the cubic
+Hermite interpolant in time of u and :math:`\dot u` (axis acceleration and jerk from the chain
+rule), and the interval is integrated exactly:
+
+.. math::
+
+    x_{l+1} = e^{z} x_l + Δ\,[W_{00}(z) u_l + W_{01}(z) u_{l+1}]
+              + Δ^2 [W_{10}(z) \dot u_l + W_{11}(z) \dot u_{l+1}], \qquad z = p Δ,
+
+where Δ is the interval's duration, from the feed (Hermite quadrature of dt/ds = 1/f) and
+the W are combinations of :math:`I_k(z) = \int_0^1 e^{z(1-θ)} θ^k dθ`. Forward-mode
+sensitivities of every state with respect to the feed spline's control points follow the same
+recursion, so the optimizer's linearisation is exact for this discretisation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import factorial
+
+import numpy as np
+
+from .errors import FeedoptError
+from .servo import error_polynomials
+
+#: |Re p| * duration per chunk of the linear scan (keeps exp() within float range)
+_CHUNK_DECAY = 200.0
+#: below this |z| the phi functions come from their Taylor series (no cancellation)
+_PHI_TAYLOR = 0.5
+_H_FLOOR = 1e-12
+
+
+@dataclass(frozen=True)
+class AxisModes:
+    """Modal form of one axis's error filter: poles, residues, input order, static term."""
+
+    poles: np.ndarray
+    residues: np.ndarray
+    order: int
+    static: float
+
+
+def axis_modes(num, den) -> AxisModes:
+    """Partial fractions of H(s) for the closed loop num/den (highest power first)."""
+    en, den = error_polynomials(num, den)
+    den = np.asarray(den, dtype=float)
+    width = den.size
+    en = np.pad(en, (width - en.size, 0))
+    scale = float(np.max(np.abs(en))) or 1.0
+    static = en[-1] / den[-1]
+    en = en - static * den
+    en[-1] = 0.0
+    order = 1
+    p = en[:-1]
+    if abs(p[-1]) <= 1e-12 * scale:
+        order, p = 2, p[:-1]
+    poles = np.roots(den)
+    if poles.size > 1:
+        dist = np.abs(poles[:, None] - poles[None, :])
+        gap = np.min(dist[~np.eye(poles.size, dtype=bool)])
+        if gap <= 1e-7 * np.max(np.abs(poles)):
+            raise FeedoptError("the closed loop has a repeated pole: the response model needs distinct "
+                               "poles (use --tracking-model series)")
+    dden = np.polyder(den)
+    residues = np.polyval(p, poles) / np.polyval(dden, poles)
+    return AxisModes(poles.astype(complex), residues.astype(complex), order, float(static))
+
+
+def _real_if_close(z: np.ndarray) -> np.ndarray:
+    """Real dtype when every imaginary part is round-off (real poles: the scan then runs in
+    real arithmetic, several times cheaper than complex)."""
+    if z.size and np.all(np.abs(z.imag) <= 1e-9 * np.maximum(np.abs(z), 1e-300)):
+        return z.real.copy()
+    return z
+
+
+@dataclass(frozen=True)
+class ModalSystem:
+    """All axes' modes stacked: mode i belongs to ``axis[i]``; axes without a G(s)
+    (``series`` True) keep the K1..K3 series."""
+
+    p: np.ndarray
+    r: np.ndarray
+    axis: np.ndarray
+    order: np.ndarray
+    static: np.ndarray
+    series: np.ndarray
+    K: np.ndarray
+    n_axes: int
+
+    @property
+    def slowest_rate(self) -> float:
+        """|Re p| of the slowest mode [1/s] (the loops' memory is about 5 / this)."""
+        return float(np.min(np.abs(self.p.real))) if self.p.size else np.inf
+
+    @property
+    def R(self) -> np.ndarray:
+        """(M, k) residues placed in their axis's column: e = Re(x @ R)."""
+        out = np.zeros((self.p.size, self.n_axes), dtype=self.r.dtype)
+        out[np.arange(self.p.size), self.axis] = self.r
+        return out
+
+
+def modal_system(machine) -> ModalSystem:
+    """The response model of every axis of ``machine`` (G(s) where the file gives one)."""
+    p, r, ax, order = [], [], [], []
+    static = np.zeros(len(machine.axes))
+    series = np.zeros(len(machine.axes), dtype=bool)
+    for k, a in enumerate(machine.axes):
+        if a.num is None:
+            series[k] = True
+            continue
+        m = axis_modes(a.num, a.den)
+        p.append(m.poles)
+        r.append(m.residues)
+        ax.append(np.full(m.poles.size, k))
+        order.append(np.full(m.poles.size, m.order))
+        static[k] = m.static
+    cat = (lambda xs, dt: np.concatenate(xs) if xs else np.zeros(0, dtype=dt))  # noqa: E731
+    poles, res = cat(p, complex), cat(r, complex)
+    if np.isrealobj(_real_if_close(poles)):
+        # real poles of a real loop have real residues
+        poles, res = poles.real.copy(), res.real.copy()
+    return ModalSystem(poles, res, cat(ax, int), cat(order, int), static, series,
+                       machine.K_matrix, len(machine.axes))
+
+
+# -- exact integration of a cubic-Hermite input over one interval ------------------------------
+
+def _phi(z: np.ndarray, kmax: int = 5) -> np.ndarray:
+    r""":math:`φ_0..φ_{kmax}` at z: :math:`φ_k(z) = \sum_n z^n / (n + k)!`, (kmax + 1, ...)."""
+    z = np.asarray(z)
+    out = np.empty((kmax + 1,) + z.shape, dtype=z.dtype)
+    out[0] = np.exp(z)
+    small = np.abs(z) < _PHI_TAYLOR
+    zb = np.where(small, 1.0, z)
+    zs = z[small]
+    for k in range(1, kmax + 1):
+        # recurrence phi_k = (phi_{k-1} - 1/(k-1)!) / z, stable for |z| not small
+        out[k] = (out[k - 1] - 1.0 / factorial(k - 1)) / zb
+        if zs.size:
+            # Taylor series where cancellation would eat the recurrence (|z| < 1/2: 14 terms
+            # reach 1e-17)
+            term = np.full(zs.shape, 1.0 / factorial(k), dtype=z.dtype)
+            acc = term.copy()
+            for n in range(1, 15):
+                term = term * zs / (n + k)
+                acc = acc + term
+            out[k][small] = acc
+    return out
+
+
+def _weights(z: np.ndarray):
+    """Hermite weights W00, W01, W10, W11 at z and their z-derivatives."""
+    ph = _phi(z, 5)
+    # I_k = k! phi_{k+1};  dI_k/dz = I_k - I_{k+1}
+    I = [factorial(k) * ph[k + 1] for k in range(5)]
+    dI = [I[k] - I[k + 1] for k in range(4)]
+    W = (I[0] - 3 * I[2] + 2 * I[3], 3 * I[2] - 2 * I[3], I[1] - 2 * I[2] + I[3], I[3] - I[2])
+    dW = (dI[0] - 3 * dI[2] + 2 * dI[3], 3 * dI[2] - 2 * dI[3], dI[1] - 2 * dI[2] + dI[3], dI[3] - dI[2])
+    return ph[0], W, dW
+
+
+def linear_scan(pdt: np.ndarray, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+    r"""States of :math:`x_{l+1} = e^{pΔ_l} x_l + b_l`, l = 0..n-1, as (n + 1, ...).
+
+    ``pdt`` (n, M) holds :math:`p Δ_l`; ``b`` (n, ..., M) broadcasts against it over the
+    middle axes. Vectorised: within chunks of bounded decay,
+    :math:`x_i = E_i (x_c + \sum_{l<i} b_l / E_{l+1})` with :math:`E_i = e^{\sum_{l<i} pΔ_l}`.
+    """
+    n = pdt.shape[0]
+    mid = b.ndim - 2
+    P = pdt.reshape((n,) + (1,) * mid + (pdt.shape[1],))
+    out = np.empty((n + 1,) + b.shape[1:], dtype=np.result_type(pdt, b))
+    out[0] = 0.0 if x0 is None else x0
+    if n == 0:
+        return out
+    decay = np.max(np.abs(pdt.real), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(decay)])
+    a = 0
+    while a < n:
+        e = int(np.searchsorted(cum, cum[a] + _CHUNK_DECAY, side="right")) - 1
+        e = min(max(e, a + 1), n)
+        c = np.cumsum(P[a:e], axis=0)               # sum_{l<=i} p dt within the chunk
+        E = np.exp(c)                                # E_{i+1} relative to the chunk start
+        acc = np.cumsum(b[a:e] * np.exp(-c), axis=0)
+        out[a + 1: e + 1] = E * (out[a] + acc)
+        a = e
+    return out
+
+
+# -- the model along a grid ------------------------------------------------------------------
+
+@dataclass
+class Local:
+    """Per-point quantities with their partials in (h, h', h''), shape (n, ...) each."""
+
+    val: np.ndarray
+    dh: np.ndarray
+    dh1: np.ndarray
+    dh2: np.ndarray
+
+
+def _interval_times(s: np.ndarray, h: np.ndarray, h1: np.ndarray, at_start: bool, at_end: bool):
+    """Durations of the grid intervals and their partials in h and h' at both ends.
+
+    Hermite quadrature of dt/ds = h^(-2/3); an interval touching a path end (h = 0 there,
+    h linear from rest) takes 3 d h^(-2/3) of its other end. Returns dt (n-1,) and a dict
+    of partials ``(side, var) -> (n-1,)``.
+    """
+    hc = np.maximum(h, _H_FLOOR)
+    g = hc ** (-2 / 3)
+    g_h = -(2 / 3) * hc ** (-5 / 3)
+    gp = g_h * h1                                   # dg/ds
+    gp_h = (10 / 9) * hc ** (-8 / 3) * h1
+    gp_h1 = g_h
+    d = np.diff(s)
+    a, b = slice(None, -1), slice(1, None)
+    dt = 0.5 * d * (g[a] + g[b]) + d * d / 12.0 * (gp[a] - gp[b])
+    parts = {
+        ("a", "h"): 0.5 * d * g_h[a] + d * d / 12.0 * gp_h[a],
+        ("a", "h1"): d * d / 12.0 * gp_h1[a],
+        ("b", "h"): 0.5 * d * g_h[b] - d * d / 12.0 * gp_h[b],
+        ("b", "h1"): -d * d / 12.0 * gp_h1[b],
+    }
+    for first, other in ((at_start, "b"), (at_end, "a")):
+        if not first or d.size == 0:
+            continue
+        k = 0 if other == "b" else d.size - 1
+        side = slice(1, None) if other == "b" else slice(None, -1)
+        gk, ghk = g[side][k], g_h[side][k]
+        dt[k] = 3.0 * d[k] * gk
+        for key in parts:
+            parts[key][k] = 0.0
+        parts[(other, "h")][k] = 3.0 * d[k] * ghk
+    return dt, parts
+
+
+class Response:
+    """Axis tracking errors along a grid from the servo model, values and sensitivities."""
+
+    def __init__(self, sys: ModalSystem):
+        self.sys = sys
+
+    def _inputs(self, kin):
+        """Mode inputs u and du/dt as Local (n, M): acceleration and jerk (type 2), or
+        velocity and acceleration (type 1), of each mode's axis."""
+        ax, order = self.sys.axis, self.sys.order
+        out = []
+        for lo_tup, hi_tup in ((kin.a, kin.j), (kin.v, kin.a)):
+            out.append((lo_tup, hi_tup))
+        (a, j), (v, a2) = out
+        u = [np.where(order == 2, a[m][:, ax], v[m][:, ax]) for m in range(4)]
+        du = [np.where(order == 2, j[m][:, ax], a2[m][:, ax]) for m in range(4)]
+        return Local(*u), Local(*du)
+
+    def states(self, s, h, h1, kin, x0=None, at_start=True, at_end=True, want=False):
+        """Modal states at every grid point (n, M), and what the sensitivities need."""
+        p = self.sys.p
+        dt, dparts = _interval_times(s, h, h1, at_start, at_end)
+        u, du = self._inputs(kin)
+        z = dt[:, None] * p[None, :]
+        ez, W, dW = _weights(z)
+        D = dt[:, None]
+        a, b = slice(None, -1), slice(1, None)
+        beta = D * (W[0] * u.val[a] + W[1] * u.val[b]) + D * D * (W[2] * du.val[a] + W[3] * du.val[b])
+        x = linear_scan(z, beta, x0)
+        if not want:
+            return x, None
+        # d beta / d dt (through z = p dt and the explicit dt factors) plus d(e^z) x / d dt
+        dbeta_ddt = ((W[0] * u.val[a] + W[1] * u.val[b]) + D * p * (dW[0] * u.val[a] + dW[1] * u.val[b])
+                     + 2 * D * (W[2] * du.val[a] + W[3] * du.val[b])
+                     + D * D * p * (dW[2] * du.val[a] + dW[3] * du.val[b]) + p * ez * x[:-1])
+        return x, (dt, dparts, u, du, W, D, dbeta_ddt, z)
+
+    def errors(self, x: np.ndarray, kin, q: np.ndarray, q_start: np.ndarray) -> np.ndarray:
+        """Axis tracking errors (n, k) from the modal states, series axes and static terms."""
+        e = (x @ self.sys.R).real
+        e = e + self.sys.static * (q - q_start)
+        if self.sys.series.any():
+            K = self.sys.K
+            ser = K[:, 0] * kin.v[0] + K[:, 1] * kin.a[0] + K[:, 2] * kin.j[0]
+            e = np.where(self.sys.series, ser, e)
+        return e
+
+    def sensitivities(self, aux, x, kin, band, start, lo: int, nw: int) -> np.ndarray:
+        """d e_axis / d coef for the window's control points lo..lo+nw-1: (n, nw, k).
+
+        ``band`` are the three (n, 6) design bands of h, h', h'' and ``start`` the first
+        control point of each grid row; columns outside the window are fixed (dropped).
+        """
+        dt, dparts, u, du, W, D, dbeta_ddt, z = aux
+        n, M = x.shape
+        B0, B1, B2 = band
+        a, b = slice(None, -1), slice(1, None)
+        # per interval l and endpoint side: d beta / d (h, h', h'') of that endpoint, (n-1, M)
+        coefs = []
+        for side, sl, Wu, Wd in (("a", a, W[0], W[2]), ("b", b, W[1], W[3])):
+            per = []
+            for var, U, Ud in (("h", u.dh, du.dh), ("h1", u.dh1, du.dh1), ("h2", u.dh2, du.dh2)):
+                c = D * Wu * U[sl] + D * D * Wd * Ud[sl]
+                key = (side, var)
+                if key in dparts:
+                    c = c + dbeta_ddt * dparts[key][:, None]
+                per.append(c)
+            coefs.append((sl, per))
+        F = np.zeros((n - 1, nw, M), dtype=self.sys.p.dtype)
+        cols_local = np.arange(B0.shape[1])
+        for sl, (ch, ch1, ch2) in coefs:
+            st = start[sl]
+            # (n-1, 6, M): each band column's weight on this interval's forcing
+            val = (ch[:, None, :] * B0[sl][:, :, None] + ch1[:, None, :] * B1[sl][:, :, None]
+                   + ch2[:, None, :] * B2[sl][:, :, None])
+            cols = st[:, None] + cols_local[None, :] - lo
+            ok = (cols >= 0) & (cols < nw)
+            rows = np.broadcast_to(np.arange(n - 1)[:, None], cols.shape)
+            np.add.at(F, (rows[ok], cols[ok]), val[ok])
+        S = linear_scan(z, F)
+        dE = (S @ self.sys.R).real
+        if self.sys.series.any():
+            K = self.sys.K
+            ser = [K[:, 0] * kin.v[m] + K[:, 1] * kin.a[m] + K[:, 2] * kin.j[m] for m in (1, 2, 3)]
+            cols = start[:, None] + cols_local[None, :] - lo
+            ok = (cols >= 0) & (cols < nw)
+            Ds = np.zeros((n, nw, self.sys.n_axes))
+            val = (ser[0][:, None, :] * B0[:, :, None] + ser[1][:, None, :] * B1[:, :, None]
+                   + ser[2][:, None, :] * B2[:, :, None])
+            rows = np.broadcast_to(np.arange(n)[:, None], cols.shape)
+            np.add.at(Ds, (rows[ok], cols[ok]), val[ok])
+            dE = np.where(self.sys.series[None, None, :], Ds, dE)
+        return dE

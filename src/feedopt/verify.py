@@ -1,0 +1,259 @@
+r"""Verification: every schedule simulated through the servo loops, checked against the limits,
+and the guarantee loop that repairs a schedule where the simulation breaks a limit.
+
+The figures reported are the simulation's (true contour errors, drive signals of the sampled
+commands), and the free time: the share of cycle time in which no limit is within
+FREE_MARGIN of binding (MODEL.md section 5), near 0 for a time-optimal schedule.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .machine import Machine
+from .simulate import simulate_segment
+
+#: a limit counts as binding at an instant when its ratio is at least 1 - FREE_MARGIN
+FREE_MARGIN = 0.10
+
+
+def limit_ratios(sim, law, machine: Machine, feed_cap=None) -> dict:
+    """Per servo sample of the motion (tail excluded), the ratio value/limit of every limit
+    family: axis v/a/j (largest over the axes), tangential v/a/j, the programmed-feed cap,
+    simulated contour and orientation errors. Differences of order k are taken backward, so
+    sample i sees the motion up to i."""
+    dt = machine.servo_period_s
+    m = max(law.t_s.size - 1, 1)  # the last sample sits at the exact end time, off the period
+    out = {}
+
+    def diffs(x, limits, name):
+        for k, kind in ((1, "velocity"), (2, "acceleration"), (3, "jerk")):
+            r = np.zeros(m)
+            if x.shape[0] > k:
+                d = np.abs(np.diff(x, k, axis=0)) / dt ** k / limits[k - 1]
+                d = d.max(axis=1) if d.ndim > 1 else d
+                r[k:k + d.size] = d[: m - k]
+            out[f"{name}.{kind}"] = r
+
+    qc = sim.q_cmd[:m]
+    diffs(qc, [machine.limit_array(f) for f in ("vmax", "amax", "jmax")], "axis")
+    t = machine.tangential
+    diffs(law.s_mm[:m], [t.vmax, t.amax, t.jmax], "tangential")
+    if feed_cap is not None:
+        cap = feed_cap(law.s_mm[:m]) if callable(feed_cap) else np.broadcast_to(feed_cap, (m,))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["programmed_feed"] = np.where(np.isfinite(cap) & (cap > 0), law.feed_mm_s[:m] / cap, 0.0)
+    out["contour_position"] = sim.contour_mm[:m] / machine.contour_position_mm
+    if np.isfinite(machine.contour_orientation_rad):
+        out["contour_orientation"] = sim.orientation_rad[:m] / machine.contour_orientation_rad
+    return out
+
+
+def free_time(ratios: dict) -> tuple[int, int]:
+    """Samples in which no limit is within FREE_MARGIN of binding, and all samples."""
+    stack = np.max(np.column_stack(list(ratios.values())), axis=1)
+    return int(np.sum(stack < 1.0 - FREE_MARGIN)), int(stack.size)
+
+
+@dataclass
+class Verification:
+    """Simulated figures of a whole run, per segment and overall."""
+
+    sims: list
+    grid_ratio_position: list      # per segment: simulated contour / limit on the optimizer grid
+    grid_ratio_orientation: list
+    summary: dict
+    grid_ratio_drive: list = None
+
+
+def _grid_max(grid_s: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    idx = np.clip(np.searchsorted(grid_s, s), 0, grid_s.size - 1)
+    left = np.clip(idx - 1, 0, grid_s.size - 1)
+    idx = np.where(np.abs(grid_s[left] - s) < np.abs(grid_s[idx] - s), left, idx)
+    out = np.zeros(grid_s.size)
+    np.maximum.at(out, idx, v)
+    return out
+
+
+def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: float | None = None
+                     ) -> Verification:
+    """Simulate every scheduled segment and compare with the limits and the predictions."""
+    sims, rp, ro, rd = [], [], [], []
+    free_n = total_n = 0
+    worst = {"position": 0.0, "orientation": 0.0, "overshoot": 0.0, "overshoot_orientation": 0.0}
+    drive = {"velocity": 0.0, "acceleration": 0.0, "jerk": 0.0}
+    fid_max, fid_sq, fid_n, fid_where = 0.0, 0.0, 0, None
+    s_off = 0.0
+    for sc in schedules:
+        sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+        sims.append(sim)
+        cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
+        fn, tn = free_time(limit_ratios(sim, sc.law, machine, cap))
+        free_n, total_n = free_n + fn, total_n + tn
+        g = sc.problem.geom.s
+        rp.append(_grid_max(g, sim.s_ref, sim.contour_mm / machine.contour_position_mm))
+        lim_o = machine.contour_orientation_rad
+        ro.append(_grid_max(g, sim.s_ref, sim.orientation_rad / lim_o) if np.isfinite(lim_o) else np.zeros(g.size))
+        rd.append(_grid_max(g, sim.drive_s, sim.drive_samples))
+        worst["position"] = max(worst["position"], float(sim.contour_mm.max()))
+        worst["orientation"] = max(worst["orientation"], float(sim.orientation_rad.max()))
+        worst["overshoot"] = max(worst["overshoot"], float(sim.overshoot_mm.max()))
+        if sim.overshoot_orientation_rad is not None:
+            worst["overshoot_orientation"] = max(worst["overshoot_orientation"],
+                                                 float(sim.overshoot_orientation_rad.max()))
+        for k, v in sim.drive_ratio.items():
+            drive[k] = max(drive[k], float(np.max(v)))
+        # model fidelity: predicted (analytic) against simulated contour error along the path
+        pred = sc.predictions().get("contour_position")
+        if pred is not None:
+            pred_mm = pred * machine.contour_position_mm
+            sim_grid = rp[-1] * machine.contour_position_mm
+            hit = sim_grid > 0
+            diff = sim_grid[hit] - pred_mm[hit]
+            if diff.size:
+                k = int(np.argmax(diff))
+                if diff[k] > fid_max or fid_where is None:
+                    fid_max, fid_where = float(diff[k]), float(g[hit][k] + s_off)
+                fid_sq += float(np.sum(diff ** 2))
+                fid_n += diff.size
+        s_off += sc.segment.path.length_mm
+    ok = (worst["position"] <= machine.contour_position_mm * (1 + 1e-9)
+          and worst["orientation"] <= machine.contour_orientation_rad * (1 + 1e-9)
+          and max(drive.values()) <= 1.01
+          and (end_overshoot_limit_mm is None or worst["overshoot"] <= end_overshoot_limit_mm))
+    summary = {
+        "max_contour_position_mm": worst["position"],
+        "max_contour_orientation_rad": worst["orientation"],
+        "max_drive_ratio": max(drive.values()),
+        "drive_ratio": drive,
+        "end_overshoot_mm": worst["overshoot"],
+        "end_overshoot_orientation_rad": worst["overshoot_orientation"],
+        "limits": {"contour_position_mm": machine.contour_position_mm,
+                   "contour_orientation_rad": machine.contour_orientation_rad
+                   if np.isfinite(machine.contour_orientation_rad) else None},
+        "end_overshoot_limit_mm": end_overshoot_limit_mm,
+        "model_fidelity": {
+            "largest_underprediction_mm": fid_max,
+            "at_s_mm": fid_where,
+            "rms_difference_mm": float(np.sqrt(fid_sq / fid_n)) if fid_n else 0.0,
+        },
+        "ok": bool(ok),
+        "free_time_fraction": free_n / total_n if total_n else 0.0,
+    }
+    return Verification(sims, rp, ro, summary, rd)
+
+
+def _snapshot(scheds: list) -> list:
+    return [(sc.feed.coef.copy() if sc.feed is not None else None, sc.problem.geom.scale_position.copy(),
+             sc.problem.geom.scale_orientation.copy(), sc.problem.geom.scale_drive.copy()) for sc in scheds]
+
+
+def _restore_snapshot(scheds: list, snap: list) -> None:
+    from .feed import FeedSpline
+
+    for sc, (coef, sp, so, sd) in zip(scheds, snap):
+        g = sc.problem.geom
+        g.scale_position[:], g.scale_orientation[:], g.scale_drive[:] = sp, so, sd
+        if coef is not None:
+            sc.set_feed(FeedSpline(sc.problem.knots, coef, sc.feed.length_mm))
+
+
+def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
+              end_overshoot_limit_mm: float | None = None) -> dict:
+    """Make the schedule hold on the servo simulation, and as fast as the simulation allows.
+
+    Simulate; where the true contour error (or a drive signal) exceeds its limit, tighten that
+    limit locally by the measured ratio and re-optimise only the windows concerned. Where the
+    analytic model proves pessimistic (simulated error well inside the limit where the model
+    binds), relax its limit locally by the measured slack, at most 2x a round, and re-optimise.
+    Repeat for ``rounds_max`` rounds; the fastest schedule the simulation accepted is
+    kept (the optimised one, if none passed, is reported as failing).
+    """
+    from .feed import FeedSpline
+    from .optimize import GRID_PER_SPAN, _support_min, restore, solve
+
+    unverified = float(sum(sc.duration_s for sc in scheds))
+    ver = verify_schedules(machine, scheds, end_overshoot_limit_mm)
+    best = (unverified, _snapshot(scheds), ver) if ver.summary["ok"] else None
+    rounds = tightened = relaxed = 0
+    span = GRID_PER_SPAN
+
+    def spread(fac, op):
+        padded = np.pad(fac, span, mode="edge")
+        return op.reduce([padded[i: i + fac.size] for i in range(2 * span + 1)])
+
+    while rounds < rounds_max:
+        ok = ver.summary["ok"]
+        changed = False
+        for k, sc in enumerate(scheds):
+            if sc.feed is None:
+                continue
+            prob = sc.problem
+            rp, ro = ver.grid_ratio_position[k], ver.grid_ratio_orientation[k]
+            rd = np.where(ver.grid_ratio_drive[k] > 1.005, ver.grid_ratio_drive[k], 0.0)
+            bad = (rp > 1.0) | (ro > 1.0) | (rd > 1.0)
+            if bad.any():
+                pred = sc.predictions()
+                for ratio, scale, keep, name in ((rp, prob.geom.scale_position, 0.97, "contour_position"),
+                                                 (ro, prob.geom.scale_orientation, 0.97, "contour_orientation"),
+                                                 (rd, prob.geom.scale_drive, 0.995, None)):
+                    fac = keep / np.maximum(ratio, 1e-12)
+                    if name in pred:
+                        # Where the model predicts less than its limit, the limit must come down
+                        # to the prediction first, or the tightened limit would not bind at all.
+                        fac = fac * np.clip(pred[name], 0.5, 1.0)
+                    scale *= spread(np.where(ratio > 1.0, fac, 1.0), np.minimum)
+                coef, _ = restore(prob, sc.feed.coef)
+                # re-optimise the windows around the violations and wherever the repair had
+                # to lower the feed (its last resort scales the whole segment down)
+                only = (_support_min(prob, (~bad).astype(float)) == 0.0) | (coef < sc.feed.coef * (1 - 1e-9))
+                tightened += 1
+            elif ok:
+                pred = sc.predictions()
+                mark = np.zeros(prob.geom.s.size, dtype=bool)
+                for ratio, scale, name in ((rp, prob.geom.scale_position, "contour_position"),
+                                           (ro, prob.geom.scale_orientation, "contour_orientation")):
+                    if name not in pred:
+                        continue
+                    binding = pred[name] > 0.9
+                    slack = binding & (ratio < 0.9)
+                    if not slack.any():
+                        continue
+                    # the smallest slack around each point, so a relaxed limit never reaches
+                    # into a neighbourhood the simulation found tight
+                    fac = spread(np.clip(0.95 / np.maximum(ratio, 1e-3), 1.0, 2.0), np.minimum)
+                    fac = np.where(slack, fac, 1.0)
+                    scale *= fac
+                    np.minimum(scale, 20.0, out=scale)
+                    mark |= fac > 1.0
+                if not mark.any():
+                    continue
+                coef = sc.feed.coef
+                only = _support_min(prob, (~mark).astype(float)) == 0.0
+                relaxed += 1
+            else:
+                continue
+            coef = solve(prob, coef, only=only)
+            before = (sc.feed, sc.duration_s)
+            sc.set_feed(FeedSpline(prob.knots, coef, sc.feed.length_mm))
+            if not np.isfinite(sc.duration_s) or sc.duration_s > 2.0 * before[1]:
+                # a repair that collapses the feed is worse than the fault it repairs: keep the
+                # segment as it was and leave it to the report
+                sc.set_feed(before[0])
+                continue
+            changed = True
+        if not changed:
+            break
+        rounds += 1
+        ver = verify_schedules(machine, scheds, end_overshoot_limit_mm)
+        T = float(sum(sc.duration_s for sc in scheds))
+        if ver.summary["ok"] and (best is None or T < best[0]):
+            best = (T, _snapshot(scheds), ver)
+    if best is not None:
+        _restore_snapshot(scheds, best[1])
+        ver = best[2]
+    out = dict(ver.summary)
+    out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, cycle_time_unverified_s=unverified,
+               loop_cost_s=float(sum(sc.duration_s for sc in scheds)) - unverified)
+    return out
