@@ -1,5 +1,6 @@
 """The command line: help with examples, outputs, JSON on stdout, exit codes, no partial output."""
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -112,7 +113,7 @@ def test_writer_restates_modes_after_passed_through_moves():
     lines = format_program(ev, [], NcOptions(header=False), (), False).splitlines()
     # after G91 G28 every word is restated in absolute mm; after M5 nothing needs to be
     assert lines == ["G21 G90 G94", "G0 X0.000 Y0.000 Z5.000", "G91 G28 Z0", "G21 G90",
-                     "G0 X0.000 Y0.000 Z5.000", "G1 X1.000 F100.000", "M5", "X2.000 F100.000"]
+                     "G0 X0.000 Y0.000 Z5.000", "G1 X1.000 F100.000", "M5", "X2.000 F100.000", "M30"]
 
 
 def test_compare_json():
@@ -194,3 +195,87 @@ def test_python_dash_m_feedopt():
 
     p = subprocess.run([sys.executable, "-m", "feedopt", "--version"], capture_output=True, text=True)
     assert p.returncode == 0 and "feedopt" in p.stdout
+
+
+# -- program end (issue 12 A) ------------------------------------------------------------------
+
+def _nc_lines(tmp_path, src, machine, *extra, stem=None):
+    out = tmp_path / "o"
+    r = invoke("run", src, "-m", machine, "-o", out, "-q", "--no-verify", *extra)
+    assert r.exit_code == 0, r.output
+    return (out / f"{stem or Path(src).stem}.nc").read_text().splitlines()
+
+
+def test_csv_and_apt_programs_end_with_m30(tmp_path):
+    # a CSV has no program end of its own: the output gets M30 as its last line, once
+    lines = _nc_lines(tmp_path, SAMPLES / "planar_corners.csv", XY)
+    assert lines[-1] == "M30" and lines.count("M30") == 1 and "%" not in lines
+    # the APT sample ends "... END / FINI": FINI is the program end, M30, after every move
+    apt = (SAMPLES / "ac5_blade.apt").read_text().split()
+    assert apt[-1] == "FINI"
+    lines = _nc_lines(tmp_path, SAMPLES / "ac5_blade.apt", AC, "--feed-tolerance", "0.5")
+    assert lines[-2:] == ["(FINI)", "M30"] and lines.count("M30") == 1
+    # inverse-time mode is cancelled (G94) before the program ends, and not entered again
+    last_g94 = max(i for i, ln in enumerate(lines) if ln == "G94")
+    assert not any("G93" in ln for ln in lines[last_g94:])
+
+
+_FRAMED = "%\nO1000 (frame)\nG21 G90 G94\nG0 X0 Y0 Z0\nG1 X10 F600\nX10 Y10\nX0 Y10\nM5\nM2 (end)\n%\n"
+
+
+def test_gcode_keeps_its_tape_marks_and_m2(tmp_path):
+    src = tmp_path / "framed.ngc"
+    src.write_text(_FRAMED)
+    lines = _nc_lines(tmp_path, src, XY, "--corner-angle", "100")
+    # "%" first and last, as in the input; M2 where it was (after M5, after the last move)
+    assert lines[0] == "%" and lines[-1] == "%" and lines.count("%") == 2
+    assert lines[-3:] == ["M5", "M2 (end)", "%"]
+    assert not any("M30" in ln for ln in lines)
+    # line numbers never go on the tape marks
+    numbered = _nc_lines(tmp_path, src, XY, "--corner-angle", "100", "--line-numbers")
+    assert numbered[0] == "%" and numbered[-1] == "%" and numbered[-2].endswith(" M2 (end)")
+    # a program without an end gets M30, inside its tape marks
+    src.write_text(_FRAMED.replace("M2 (end)\n", ""))
+    lines = _nc_lines(tmp_path, src, XY, "--corner-angle", "100")
+    assert lines[-3:] == ["M5", "M30", "%"] and lines[0] == "%"
+
+
+@pytest.mark.parametrize("choice,tail", [("M30", ["M5", "M30 (end)", "%"]), ("m2", ["M5", "M2 (end)", "%"]),
+                                         ("none", ["M5", "(end)", "%"])])
+def test_program_end_option_changes_the_end(tmp_path, choice, tail):
+    src = tmp_path / "framed.ngc"
+    src.write_text(_FRAMED)
+    lines = _nc_lines(tmp_path, src, XY, "--corner-angle", "100", "--program-end", choice)
+    assert lines[-3:] == tail
+    ends = [ln for ln in lines if re.search(r"\bM0*(2|30)\b", ln)]
+    assert len(ends) == (0 if choice == "none" else 1)
+
+
+def test_program_end_option_on_csv_and_batch(tmp_path):
+    lines = _nc_lines(tmp_path, SAMPLES / "planar_corners.csv", XY, "--program-end", "M2")
+    assert lines[-1] == "M2" and "M30" not in lines
+    lines = _nc_lines(tmp_path, SAMPLES / "planar_corners.csv", XY, "--program-end", "none")
+    assert not any(re.search(r"\bM0*(2|30)\b", ln) for ln in lines)
+    d = tmp_path / "in"
+    d.mkdir()
+    (d / "part.csv").write_text((SAMPLES / "planar_corners.csv").read_text())
+    r = invoke("batch", d, "-m", XY, "-o", tmp_path / "b", "-q", "--no-verify", "--jobs", "1",
+               "--program-end", "M2")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "b" / "part.nc").read_text().splitlines()[-1] == "M2"
+
+
+def test_writer_program_end_word_forms():
+    from feedopt.io.nc import Event, NcOptions, format_program
+
+    def end(text, choice):
+        ev = [Event("rapid", values={"X": 0.0}), Event("feed", values={"X": 1.0}, feed=10.0),
+              Event("statement", text)]
+        return format_program(ev, [], NcOptions(header=False, program_end=choice), (), False).splitlines()[3:]
+
+    assert end("N100 M05 M30", "M2") == ["N100 M05 M2"]
+    assert end("M02", "M30") == ["M30"]
+    assert end("N7 M30", "none") == []              # nothing but its sequence number left
+    # not program ends: M20, M300, an M30 inside a comment; the program then gets M30 appended
+    assert end("M300 (M30)", "input") == ["M300 (M30)", "M30"]
+    assert end("M20", "M2") == ["M20", "M2"]

@@ -124,7 +124,11 @@ def test_shared_boat_tcp(shared_data, tmp_path):
     # every G1 block of the file is a feed point (the duplicate dropped is a G0 at line 1753)
     assert int((tp.move == 2).sum()) == 1720
     assert s["coordinates"] == "tcp" and s["blocks_cl"] == 1720
-    assert "M428 ;TCP:xyzbc" in nc and nc[-1] == "M30"
+    assert "M428 ;TCP:xyzbc" in nc
+    # the input is framed "%" ... "M30" "%" (lines 1, 1866, 1867): so is the output
+    src = (shared_data / "linuxcnc_boat_xyzbc_trt.ngc").read_text().splitlines()
+    assert (src[0], src[-2], src[-1]) == ("%", "M30", "%")
+    assert nc[0] == "%" and nc[-2:] == ["M30", "%"] and nc.count("%") == 2 and nc.count("M30") == 1
     assert json.loads((tmp_path / "linuxcnc_boat_xyzbc_trt.summary.json").read_text())["blocks"] == s["blocks"]
     # programmed rotary words are kept at the CL points (multi-turn C up to 360 deg)
     assert any("C360.000" in ln for ln in nc)

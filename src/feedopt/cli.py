@@ -97,6 +97,11 @@ _RUN_OPTIONS = [
     click.option("--line-numbers/--no-line-numbers", default=False, show_default=True),
     click.option("--no-header", is_flag=True, help="Omit the header comment."),
     click.option("--no-comments", is_flag=True, help="Omit comments passed through from the input."),
+    click.option("--program-end", type=click.Choice(["input", "M30", "M2", "none"], case_sensitive=False),
+                 default="input", show_default=True,
+                 help="How the program ends: the input's own M2/M30 where it was (M30 when it has none; "
+                      "an APT FINI is M30), or M30 (Fanuc, FreeCAD's fanuc post) or M2 (LinuxCNC, "
+                      "FreeCAD's linuxcnc post) in its place, or none. The input's % tape marks are kept."),
     click.option("--tracking-model", type=click.Choice(["maclaurin", "fitted"]), default="maclaurin",
                  show_default=True,
                  help="K1..K3 of the analytic contour model: the series of each G(s) at s = 0, or fitted "
@@ -120,12 +125,12 @@ def _run_options(f):
 
 
 def _make_run_options(fmt=None, tcp=None, *, axis_precision, feed_precision, line_numbers, no_header,
-                      no_comments, **kw):
+                      no_comments, program_end="input", **kw):
     from .io.nc import NcOptions
     from .pipeline import RunOptions
 
     return RunOptions(fmt=fmt, tcp=tcp, nc=NcOptions(axis_precision, feed_precision, line_numbers,
-                                                     not no_header, not no_comments), **kw)
+                                                     not no_header, not no_comments, program_end), **kw)
 
 
 @main.command()

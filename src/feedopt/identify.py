@@ -804,8 +804,9 @@ def excitation_program(exc: Excitation, machine, source: str = "") -> str:
                                 f"t = {s.t_start_s:.3f} s"))
         events.append(Event("feed", values={a: float(exc.q[i, j]) for j, a in enumerate(names)},
                             feed=60.0 / (k * exc.block_period_s)))
-    opts = NcOptions(axis_precision=exc.axis_precision, feed_precision=3, header=True, comments=True)
-    return format_program(events, header, opts, rot, inverse_time=True) + "M30\n"
+    opts = NcOptions(axis_precision=exc.axis_precision, feed_precision=3, header=True, comments=True,
+                     program_end="M30")
+    return format_program(events, header, opts, rot, inverse_time=True)
 
 
 def excitation_csv(exc: Excitation) -> str:

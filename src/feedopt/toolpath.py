@@ -60,6 +60,9 @@ class Toolpath:
         Units of the source file, ``"mm"`` or ``"inch"``; coordinates here are always mm.
     warnings : tuple of str
         Things the reader fixed and the user should know about.
+    tape_marks : (str or None, str or None)
+        G-code only: the program's opening and closing ``%`` tape-mark lines as written, None
+        where it had none (the NC writer frames its output the same way).
     """
 
     source: str
@@ -76,6 +79,7 @@ class Toolpath:
     tcp: bool = False
     units: str = "mm"
     warnings: tuple[str, ...] = field(default=())
+    tape_marks: tuple[str | None, str | None] = (None, None)
 
     def __len__(self) -> int:
         return int(self.P_mm.shape[0])

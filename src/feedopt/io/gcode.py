@@ -813,12 +813,16 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
     path_s = str(path)
     it = _Interpreter(path_s, kinematics, tcp, float(chord_tol_mm))
     seen_text = False
+    tape: list[str | None] = [None, None]
     for n, text in iter_lines(path):
         stripped = text.strip()
         if stripped.startswith("%"):
-            # Tape marks: the first opens the program, a later one ends it.
+            # Tape marks: the first opens the program, a later one ends it. The writer
+            # frames its output as the input was, so they are recorded.
             if seen_text:
+                tape[1] = stripped
                 break
+            tape[0] = tape[0] or stripped
             continue
         if not stripped:
             continue
@@ -830,4 +834,5 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
         block = _parse_block(text, path_s, n)
         if block is not None:
             it.block(block)
-    return it.toolpath()
+    tp = it.toolpath()
+    return dataclasses.replace(tp, tape_marks=tuple(tape)) if any(tape) else tp

@@ -19,6 +19,13 @@ class NcOptions:
     line_numbers: bool = False
     header: bool = True
     comments: bool = True
+    #: "input": keep the input's own program end (M2/M30), M30 when it has none (APT FINI
+    #: is M30); "M30" or "M2": that end instead; "none": no program end
+    program_end: str = "input"
+
+
+#: choices of ``--program-end``
+PROGRAM_ENDS = ("input", "M30", "M2", "none")
 
 
 @dataclass
@@ -43,6 +50,7 @@ _APT_MAP = (
     (re.compile(r"^COOLNT\s*/\s*MIST", re.I), lambda m: "M07"),
     (re.compile(r"^COOLNT\s*/\s*OFF", re.I), lambda m: "M09"),
     (re.compile(r"^(?:LOADTL\s*/\s*|LOAD\s*/\s*TOOL\s*,\s*)(\d+)", re.I), lambda m: f"T{int(m[1])} M06"),
+    (re.compile(r"^FINI\s*$", re.I), lambda m: "M30"),
 )
 
 
@@ -71,6 +79,43 @@ def moves_axes(text: str) -> bool:
     return bool(_AXIS_WORD.search(code)) or bool(re.search(r"\bG\s*0*[0-3]\b", code))
 
 
+#: an M2/M30 word (M02, M 30, m2 too; not M20, M300 or M2.5)
+_END_WORD = re.compile(r"(?<![A-Z])M\s*0*(?:2|30)(?![\d.])", re.I)
+_COMMENT = re.compile(r"\([^)]*\)|;.*$")
+
+
+def _end_word(text: str) -> re.Match | None:
+    """The program-end word of an NC block, comments aside (None when it has none)."""
+    code = _COMMENT.sub(lambda m: " " * len(m[0]), text)
+    return _END_WORD.search(code)
+
+
+def program_end(events: list[Event], choice: str) -> tuple[list[Event], str | None]:
+    """Apply ``--program-end``: the events with the input's end changed or removed, and the
+    end block to append after the last move (None when the program keeps its own end).
+
+    The input's end is its first statement with M2 or M30 (a G-code block, or the M30 an APT
+    FINI maps to); what follows it stays where it was.
+    """
+    if choice not in PROGRAM_ENDS:
+        raise ValueError(f"program end {choice!r}: expected one of {', '.join(PROGRAM_ENDS)}")
+    k = next((i for i, ev in enumerate(events) if ev.kind == "statement" and _end_word(ev.text)), None)
+    if k is None:
+        return events, (None if choice == "none" else "M30" if choice == "input" else choice)
+    if choice == "input":
+        return events, None
+    text = events[k].text
+    m = _end_word(text)
+    new = text[:m.start()] + ("" if choice == "none" else choice) + text[m.end():]
+    new = " ".join(new.split())
+    out = list(events)
+    if re.fullmatch(r"(?:N\s*\d+)?", new, re.I):
+        del out[k]   # nothing left but a sequence number
+    else:
+        out[k] = Event("statement", new)
+    return out, None
+
+
 def _fmt(v: float, prec: int) -> str:
     s = f"{v:.{prec}f}"
     if s.startswith("-") and float(s) == 0.0:
@@ -79,11 +124,16 @@ def _fmt(v: float, prec: int) -> str:
 
 
 def format_program(events: list[Event], header_lines: list[str], opts: NcOptions,
-                   rotary: tuple[str, ...], inverse_time: bool, inch: bool = False) -> str:
+                   rotary: tuple[str, ...], inverse_time: bool, inch: bool = False,
+                   tape_marks: tuple[str | None, str | None] = (None, None)) -> str:
     """Render events as NC text; axis words are modal (unchanged values are not repeated).
 
     Values arrive in mm and rad; an inch program gets G20, inch words and in/min feeds.
+    The program ends as ``opts.program_end`` says (see :func:`program_end`); ``tape_marks``
+    are the input's opening and closing ``%`` lines (None where it had none), written as
+    the first and the last line.
     """
+    events, end_block = program_end(events, opts.program_end)
     units_word = "G20" if inch else "G21"
     lin = 1 / 25.4 if inch else 1.0
     # per-word scale: numpy's degrees() is x * (180 / pi), the same double as this product
@@ -155,6 +205,10 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
             lines.append(" ".join(prefix + words + [f"F{_fmt(feed, opts.feed_precision)}"]))
     if feed_mode == "G93":
         lines.append("G94")
+    if end_block is not None:
+        lines.append(end_block)
     if opts.line_numbers:
         lines = [f"N{10 * (i + 1)} {ln}" if not ln.startswith("(") else ln for i, ln in enumerate(lines)]
+    opening, closing = tape_marks
+    lines = ([opening] if opening else []) + lines + ([closing] if closing else [])
     return "\n".join(lines) + "\n"

@@ -98,7 +98,7 @@ def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
               f"feed mode: {'G93 inverse time' if res.inverse_time else 'G94 mm/min'}"
               + ("; coordinates: tooltip (TCP)" if res.tcp_out else "; coordinates: machine axes")]
     program = format_program(res.events, header, opts.nc, machine.kinematics.rotary_names, res.inverse_time,
-                             inch=tp.units == "inch")
+                             inch=tp.units == "inch", tape_marks=getattr(tp, "tape_marks", (None, None)))
     files = {f"{stem}.nc": program, f"{stem}.blocks.csv": blocks_csv(res)}
     if opts.trajectory:
         files[f"{stem}.traj.csv"] = trajectory_csv(res)
