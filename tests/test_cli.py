@@ -279,3 +279,58 @@ def test_writer_program_end_word_forms():
     # not program ends: M20, M300, an M30 inside a comment; the program then gets M30 appended
     assert end("M300 (M30)", "input") == ["M300 (M30)", "M30"]
     assert end("M20", "M2") == ["M20", "M2"]
+
+
+# -- cycle-time wording (issue 12 B) -----------------------------------------------------------
+
+def _cycle_line(r):
+    return next(ln for ln in r.stderr.splitlines() if ln.startswith("cycle time"))
+
+
+def test_cycle_time_wording_without_programmed_feed(tmp_path):
+    import numpy as np
+
+    from feedopt.machine import load_machine
+
+    src = tmp_path / "nofeed.csv"
+    src.write_text("x,y,z\n" + "".join(f"{x:.3f},{5 * np.sin(x / 5):.4f},0\n" for x in np.linspace(0, 30, 61)))
+    r = invoke("run", src, "-m", XY, "-o", tmp_path / "o", "--no-verify", "--json")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    line = _cycle_line(r)
+    # nothing was programmed: no "programmed", no saving or loss against it; the reference
+    # named is the tangential feed limit, and its time is the path length at that limit
+    assert "programmed" not in line.replace("no feed programmed", "")
+    assert "saving" not in line and "longer" not in line and "slower" not in line
+    assert "tangential feed limit" in line
+    vmax = load_machine(XY).tangential.vmax
+    assert s["cycle_time_programmed_s"] == pytest.approx(s["length_mm"] / vmax, rel=1e-3)
+    assert f"{s['length_mm'] / vmax:.3f} s" in line and f"{s['cycle_time_s']:.3f} s optimized" in line
+    assert s["cycle_time_reference"] == "tangential_limit"
+    header = (tmp_path / "o" / "nofeed.nc").read_text().splitlines()
+    assert any("no feed programmed" in h for h in header if h.startswith("(predicted cycle time"))
+
+
+def test_cycle_time_wording_with_programmed_feed(tmp_path):
+    r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", tmp_path, "--no-verify", "--json")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    assert s["cycle_time_reference"] == "programmed_feed"
+    # every move of the sample is programmed at 3000 mm/min
+    assert s["cycle_time_programmed_s"] == pytest.approx(s["length_mm"] / 50.0, rel=1e-3)
+    change = (s["cycle_time_programmed_s"] - s["cycle_time_s"]) / s["cycle_time_programmed_s"] * 100
+    word = f"saving {change:.1f}%" if change >= 0 else f"{-change:.1f}% longer than at the programmed feed"
+    assert _cycle_line(r) == (f"cycle time {s['cycle_time_programmed_s']:.3f} s at the programmed feed -> "
+                              f"{s['cycle_time_s']:.3f} s optimized ({word})")
+
+
+def test_cycle_time_wording_partly_programmed(tmp_path):
+    # APT feed moves before the first FEDRAT have no programmed feed
+    src = tmp_path / "part.apt"
+    src.write_text("GOTO/0,0,0\nGOTO/10,0,0\nGOTO/20,1,0\nFEDRAT/600,MMPM\nGOTO/30,3,0\nGOTO/40,6,0\nFINI\n")
+    r = invoke("run", src, "-m", ROOT / "configs" / "thesis-2axis.yaml", "-o", tmp_path / "o", "--no-verify",
+               "--json", "--corner-angle", "60")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    assert s["cycle_time_reference"] == "programmed_feed_else_tangential_limit"
+    assert "at the programmed feed (the tangential feed limit where none is programmed)" in _cycle_line(r)

@@ -100,6 +100,7 @@ def _row(task: Task, status: str, summary: dict | None = None, message: str = ""
          runtime_s: float | None = None) -> dict:
     row = {"file": task.rel, "machine": task.machine, "status": status, "message": message, "outputs": None,
            "blocks": None, "cycle_time_programmed_s": None, "cycle_time_s": None, "saving": None,
+           "cycle_time_reference": None,
            "max_contour_position_mm": None, "max_contour_orientation_rad": None,
            "max_drive_ratio": None, "verified": None, "content_hash": None, "runtime_s": runtime_s}
     if summary:
@@ -107,6 +108,7 @@ def _row(task: Task, status: str, summary: dict | None = None, message: str = ""
         row.update(outputs=summary.get("outputs"), blocks=summary.get("blocks"),
                    cycle_time_programmed_s=summary.get("cycle_time_programmed_s"),
                    cycle_time_s=summary.get("cycle_time_s"), saving=summary.get("saving"),
+                   cycle_time_reference=summary.get("cycle_time_reference"),
                    content_hash=summary.get("content_hash"), verified=ver.get("ok") if ver else None)
         if ver:
             row.update(max_contour_position_mm=ver.get("max_contour_position_mm"),

@@ -166,14 +166,12 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
 
 
 def _print_run_summary(summary: dict) -> None:
+    from .io.reports import cycle_time_line
+
     c = _console()
-    t, tp_ = summary["cycle_time_s"], summary["cycle_time_programmed_s"]
     c.print(f"[bold]{summary['input']}[/]: {summary['length_mm']:.3f} mm, {summary['spans']} span(s), "
             f"blocks {summary['blocks_cl']} -> {summary['blocks']}")
-    change = (tp_ - t) / tp_ * 100 if tp_ > 0 else 0.0
-    word = "saving" if change >= 0 else "slower than programmed by"
-    c.print(f"cycle time {tp_:.3f} s programmed -> {t:.3f} s {summary['schedule']} "
-            f"({word} {abs(change):.1f}%)")
+    c.print(cycle_time_line(summary), markup=False)
     pred = summary["predicted"]
     ratios = sorted(pred["max_ratio"].items(), key=lambda kv: -kv[1])
     binding = ", ".join(f"{k} {v:.2f}" for k, v in ratios[:4])
@@ -487,7 +485,9 @@ def _print_batch_table(summary: dict, runtime_s: float, jobs: int) -> None:
     for r in summary["files"]:
         times = ("-" if r["cycle_time_s"] is None
                  else f"{r['cycle_time_programmed_s']:.3f} -> {r['cycle_time_s']:.3f}")
-        saving = "-" if r["saving"] is None else f"{r['saving'] * 100:.1f}%"
+        # no saving against the tangential feed limit where nothing was programmed
+        saving = ("-" if r["saving"] is None or r.get("cycle_time_reference") == "tangential_limit"
+                  else f"{r['saving'] * 100:.1f}%")
         cpos = None if r["max_contour_position_mm"] is None else r["max_contour_position_mm"] * 1000
         cori = None if r["max_contour_orientation_rad"] is None else r["max_contour_orientation_rad"] * 1000
         status = r["status"] + (f": {r['message']}" if r["status"] not in ("ok", "skipped") and r["message"] else "")

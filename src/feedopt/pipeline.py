@@ -466,10 +466,17 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
 
     cycle_s = float(sum(sc.duration_s for sc in scheds))
     programmed_s = 0.0
+    n_programmed = n_moves = 0
     for sg in segs:
         prog = tp.feed_mm_min[sg.points][1:]
-        prog = np.where(np.isfinite(prog) & (prog > 0), prog, machine.tangential.vmax * 60.0)
+        given = np.isfinite(prog) & (prog > 0)
+        n_programmed, n_moves = n_programmed + int(given.sum()), n_moves + given.size
+        prog = np.where(given, prog, machine.tangential.vmax * 60.0)
         programmed_s += float(np.sum(np.diff(sg.path.s_cl_mm) / (prog / 60.0)))
+    # what cycle_time_programmed_s is the time of: moves without a programmed feed count at
+    # the tangential feed limit
+    reference = ("programmed_feed" if n_programmed == n_moves else
+                 "tangential_limit" if n_programmed == 0 else "programmed_feed_else_tangential_limit")
     fam: dict[str, float] = {}
     for rep in reports:
         for name, v in rep["family_max"].items():
@@ -479,6 +486,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     summary = {
         "input": str(tp.source), "machine": str(machine.source), "feedopt_version": __version__,
         "schedule": opts.schedule, "cycle_time_s": cycle_s, "cycle_time_programmed_s": programmed_s,
+        "cycle_time_reference": reference,
         "saving": 1.0 - cycle_s / programmed_s if programmed_s > 0 else 0.0,
         "length_mm": float(sum(s.path.length_mm for s in segs)),
         "blocks": n_blocks, "blocks_cl": int(sum(bl.blocks_before for bl in blocks)),

@@ -87,13 +87,43 @@ def dumps(obj) -> str:
     return json.dumps(_clean(obj), indent=2)
 
 
+def cycle_time_line(summary: dict) -> str:
+    """The run's cycle time against its reference, saying where the reference comes from.
+
+    ``cycle_time_programmed_s`` is the time at the programmed feed; moves without one count at
+    the tangential feed limit. When nothing was programmed that reference ignores every axis
+    and contour limit, so no saving or loss is stated against it.
+    """
+    t, ref = summary["cycle_time_s"], summary["cycle_time_programmed_s"]
+    kind = summary.get("cycle_time_reference", "programmed_feed")
+    after = f"{t:.3f} s {summary['schedule']}"
+    if kind == "tangential_limit" or not ref > 0:
+        return (f"cycle time {after} (no feed programmed; at the tangential feed limit, which ignores "
+                f"the axis and contour limits, the path would take {ref:.3f} s)")
+    where = ("at the programmed feed" if kind == "programmed_feed" else
+             "at the programmed feed (the tangential feed limit where none is programmed)")
+    change = (ref - t) / ref * 100
+    verdict = f"saving {change:.1f}%" if change >= 0 else f"{-change:.1f}% longer than at the programmed feed"
+    return f"cycle time {ref:.3f} s {where} -> {after} ({verdict})"
+
+
+def _header_reference(summary: dict) -> str:
+    kind = summary.get("cycle_time_reference", "programmed_feed")
+    ref = summary["cycle_time_programmed_s"]
+    if kind == "tangential_limit":
+        return f"no feed programmed; at the tangential feed limit {ref:.3f} s"
+    if kind == "programmed_feed":
+        return f"programmed {ref:.3f} s"
+    return f"programmed, else tangential feed limit: {ref:.3f} s"
+
+
 def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
     """Render and write the run's files; returns the summary with the output paths."""
     summary = dict(res.summary)
     tp, machine = res.toolpath, res.machine
     header = [f"feedopt {__version__}", f"machine: {machine.source} ({machine.name})",
               f"input: {tp.source}", f"predicted cycle time: {summary['cycle_time_s']:.3f} s (feed moves; "
-              f"programmed {summary['cycle_time_programmed_s']:.3f} s)",
+              f"{_header_reference(summary)})",
               f"feed schedule: {summary['schedule']}; blocks {summary['blocks_cl']} CL -> {summary['blocks']}",
               f"feed mode: {'G93 inverse time' if res.inverse_time else 'G94 mm/min'}"
               + ("; coordinates: tooltip (TCP)" if res.tcp_out else "; coordinates: machine axes")]
