@@ -334,3 +334,34 @@ def test_cycle_time_wording_partly_programmed(tmp_path):
     s = json.loads(r.stdout)
     assert s["cycle_time_reference"] == "programmed_feed_else_tangential_limit"
     assert "at the programmed feed (the tangential feed limit where none is programmed)" in _cycle_line(r)
+
+
+# -- exit code when the simulation exceeds a limit (issue 12 C) --------------------------------
+
+def test_run_exits_1_when_the_simulation_exceeds_a_limit(tmp_path):
+    # The guarantee loop tightens contour and drive limits only: an end overshoot bound of
+    # 1 um, far below what the servo loops overshoot by at a stop, cannot be met.
+    out = tmp_path / "o"
+    r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", out, "-q", "--end-overshoot-limit", "0.001")
+    assert r.exit_code == 1
+    # the files are still written, and the summary says the verification failed
+    for suffix in (".nc", ".blocks.csv", ".summary.json"):
+        assert (out / f"planar_corners{suffix}").is_file()
+    ver = json.loads((out / "planar_corners.summary.json").read_text())["verified"]
+    assert ver["ok"] is False and ver["end_overshoot_mm"] > 0.001
+    assert ver["max_contour_position_mm"] <= ver["limits"]["contour_position_mm"] * (1 + 1e-9)
+    # one line on stderr, naming the file, the limit and by how much it is exceeded
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in r.output
+    line = err[0]
+    assert line.startswith(f"feedopt: error: {SAMPLES / 'planar_corners.csv'}: ")
+    excess = (ver["end_overshoot_mm"] / 0.001 - 1) * 100
+    assert f"end overshoot {ver['end_overshoot_mm'] * 1000:.2f} um > 1 um (+{excess:.1f}%)" in line
+    assert "contour error" not in line and str(out / "planar_corners.nc") in line
+    # without -q the summary is printed too, and the error line is still the last line
+    r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", out, "--end-overshoot-limit", "0.001")
+    assert r.exit_code == 1 and r.stderr.strip().splitlines()[-1] == line
+    assert "LIMIT EXCEEDED" in r.stderr and "still exceeds" not in r.stderr
+    # a limit the schedule meets: exit 0
+    r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", out, "-q", "--end-overshoot-limit", "1")
+    assert r.exit_code == 0, r.output

@@ -165,7 +165,10 @@ def process(task: Task) -> dict:
                     time.perf_counter() - t0)
     ver = summary.get("verified")
     if ver is not None and not ver.get("ok", True):
-        return _row(task, LIMIT, summary, "the servo simulation exceeds a limit (see its summary.verified)",
+        from .io.reports import exceeded_limits
+
+        what = "; ".join(exceeded_limits(ver)) or "a limit"
+        return _row(task, LIMIT, summary, f"the servo simulation exceeds {what} (see its summary.verified)",
                     time.perf_counter() - t0)
     return _row(task, OK, summary, "", time.perf_counter() - t0)
 

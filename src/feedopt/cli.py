@@ -158,11 +158,24 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
         summary = run_pipeline(input_path, machine_path, outdir, opts)
     except FeedoptError as exc:
         _fail(exc)
-    _warn(summary["warnings"], quiet)
+    ver = summary.get("verified")
+    failed = ver is not None and not ver["ok"]
+    # a failed verification gets its own error line below instead of the summary's warning
+    _warn([w for w in summary["warnings"] if not (failed and w.startswith("the servo simulation still exceeds"))],
+          quiet)
     if as_json:
         click.echo(dumps(summary))
     if not quiet:
         _print_run_summary(summary)
+    if failed:
+        # the files are written (the summary says verified.ok: false); the exit code says so
+        from .io.reports import exceeded_limits
+
+        what = "; ".join(exceeded_limits(ver)) or "a limit"
+        click.echo(f"feedopt: error: {input_path}: the servo simulation exceeds {what} after "
+                   f"{ver['rounds']} guarantee round(s); written anyway: {summary['outputs']['nc']} "
+                   "(summary verified.ok: false)", err=True)
+        sys.exit(1)
 
 
 def _print_run_summary(summary: dict) -> None:

@@ -87,6 +87,28 @@ def dumps(obj) -> str:
     return json.dumps(_clean(obj), indent=2)
 
 
+#: the servo simulation's drive-ratio limit (simulate.verify_schedules: max ratio <= 1.01)
+DRIVE_RATIO_LIMIT = 1.01
+
+
+def exceeded_limits(verified: dict) -> list[str]:
+    """What the simulated schedule exceeds, each as "figure value > limit (+x%)"."""
+    out = []
+
+    def over(name, value, limit, unit, scale, digits):
+        if limit is not None and value > limit * (1 + 1e-9):
+            pct = f"+{(value / limit - 1) * 100:.1f}%" if limit > 0 else "limit 0"
+            out.append(f"{name} {value * scale:.{digits}f} {unit} > {limit * scale:g} {unit} ({pct})")
+
+    lim = verified.get("limits") or {}
+    over("contour error", verified["max_contour_position_mm"], lim.get("contour_position_mm"), "um", 1e3, 2)
+    over("orientation error", verified["max_contour_orientation_rad"], lim.get("contour_orientation_rad"),
+         "mrad", 1e3, 4)
+    over("drive ratio", verified["max_drive_ratio"], DRIVE_RATIO_LIMIT, "", 1.0, 3)
+    over("end overshoot", verified["end_overshoot_mm"], verified.get("end_overshoot_limit_mm"), "um", 1e3, 2)
+    return [" ".join(t.split()) for t in out]
+
+
 def cycle_time_line(summary: dict) -> str:
     """The run's cycle time against its reference, saying where the reference comes from.
 
