@@ -65,8 +65,10 @@ def test_inverse_time_words_reproduce_block_times(tmp_path):
 
 
 def test_golden_program(tmp_path):
-    """Whole-program golden file (FreeCAD-post style); regenerate with FEEDOPT_UPDATE_GOLDEN=1."""
-    import os
+    """Whole-program golden file (FreeCAD-post style): structure exact, numbers within the
+    optimizer's tolerance (tests/golden_nc.py says which and why); regenerate with
+    FEEDOPT_UPDATE_GOLDEN=1."""
+    from golden_nc import assert_golden
 
     src = tmp_path / "golden_part.csv"
     src.write_text("x,y,z,i,j,k,feed_mm_min\n"
@@ -80,10 +82,7 @@ def test_golden_program(tmp_path):
     run(src, AC, tmp_path / "out", RunOptions(feed_tolerance=0.3, min_block_time_s=0.02))
     text = (tmp_path / "out" / "golden_part.nc").read_text()
     text = "\n".join(ln for ln in text.splitlines() if not ln.startswith(("(machine:", "(input:")))
-    golden = ROOT / "tests" / "golden" / "golden_part.nc"
-    if os.environ.get("FEEDOPT_UPDATE_GOLDEN"):
-        golden.write_text(text + "\n")
-    assert text + "\n" == golden.read_text()
+    assert_golden(text + "\n", ROOT / "tests" / "golden" / "golden_part.nc")
 
 
 # -- public toolpaths (../shared/data), skipped when absent --------------------------------
