@@ -65,8 +65,10 @@ def test_inverse_time_words_reproduce_block_times(tmp_path):
 
 
 def test_golden_program(tmp_path):
-    """Whole-program golden file (FreeCAD-post style); regenerate with FEEDOPT_UPDATE_GOLDEN=1."""
-    import os
+    """Whole-program golden file (FreeCAD-post style): structure exact, numbers within the
+    optimizer's tolerance (tests/golden_nc.py says which and why); regenerate with
+    FEEDOPT_UPDATE_GOLDEN=1."""
+    from golden_nc import assert_golden
 
     src = tmp_path / "golden_part.csv"
     src.write_text("x,y,z,i,j,k,feed_mm_min\n"
@@ -80,10 +82,7 @@ def test_golden_program(tmp_path):
     run(src, AC, tmp_path / "out", RunOptions(feed_tolerance=0.3, min_block_time_s=0.02))
     text = (tmp_path / "out" / "golden_part.nc").read_text()
     text = "\n".join(ln for ln in text.splitlines() if not ln.startswith(("(machine:", "(input:")))
-    golden = ROOT / "tests" / "golden" / "golden_part.nc"
-    if os.environ.get("FEEDOPT_UPDATE_GOLDEN"):
-        golden.write_text(text + "\n")
-    assert text + "\n" == golden.read_text()
+    assert_golden(text + "\n", ROOT / "tests" / "golden" / "golden_part.nc")
 
 
 # -- public toolpaths (../shared/data), skipped when absent --------------------------------
@@ -124,7 +123,11 @@ def test_shared_boat_tcp(shared_data, tmp_path):
     # every G1 block of the file is a feed point (the duplicate dropped is a G0 at line 1753)
     assert int((tp.move == 2).sum()) == 1720
     assert s["coordinates"] == "tcp" and s["blocks_cl"] == 1720
-    assert "M428 ;TCP:xyzbc" in nc and nc[-1] == "M30"
+    assert "M428 ;TCP:xyzbc" in nc
+    # the input is framed "%" ... "M30" "%" (lines 1, 1866, 1867): so is the output
+    src = (shared_data / "linuxcnc_boat_xyzbc_trt.ngc").read_text().splitlines()
+    assert (src[0], src[-2], src[-1]) == ("%", "M30", "%")
+    assert nc[0] == "%" and nc[-2:] == ["M30", "%"] and nc.count("%") == 2 and nc.count("M30") == 1
     assert json.loads((tmp_path / "linuxcnc_boat_xyzbc_trt.summary.json").read_text())["blocks"] == s["blocks"]
     # programmed rotary words are kept at the CL points (multi-turn C up to 360 deg)
     assert any("C360.000" in ln for ln in nc)

@@ -147,7 +147,7 @@ def test_run_records_the_model_and_the_option_overrides_the_file(tmp_path):
 
     src = ROOT / "samples" / "planar_corners.csv"
     two = compute(src, XY, RunOptions(verify=False))
-    series = compute(src, XY, RunOptions(verify=False, contour_model="series"))
+    series = compute(src, XY, RunOptions(verify=False, contour_model="series", tracking_model="series"))
     assert two.summary["contour_model"] == "two-axis"
     assert series.summary["contour_model"] == "series"
     assert two.summary["options"]["contour_model"] is None

@@ -100,6 +100,11 @@ _RUN_OPTIONS = [
     click.option("--line-numbers/--no-line-numbers", default=False, show_default=True),
     click.option("--no-header", is_flag=True, help="Omit the header comment."),
     click.option("--no-comments", is_flag=True, help="Omit comments passed through from the input."),
+    click.option("--program-end", type=click.Choice(["input", "M30", "M2", "none"], case_sensitive=False),
+                 default="input", show_default=True,
+                 help="How the program ends: the input's own M2/M30 where it was (M30 when it has none; "
+                      "an APT FINI is M30), or M30 (Fanuc, FreeCAD's fanuc post) or M2 (LinuxCNC, "
+                      "FreeCAD's linuxcnc post) in its place, or none. The input's % tape marks are kept."),
     click.option("--tracking-model", type=click.Choice(TRACKING_MODELS), default="response",
                  show_default=True,
                  help="How the optimizer predicts each axis's tracking error: the loop's own response "
@@ -125,12 +130,12 @@ def _run_options(f):
 
 
 def _make_run_options(fmt=None, tcp=None, *, axis_precision, feed_precision, line_numbers, no_header,
-                      no_comments, **kw):
+                      no_comments, program_end="input", **kw):
     from .io.nc import NcOptions
     from .pipeline import RunOptions
 
     return RunOptions(fmt=fmt, tcp=tcp, nc=NcOptions(axis_precision, feed_precision, line_numbers,
-                                                     not no_header, not no_comments), **kw)
+                                                     not no_header, not no_comments, program_end), **kw)
 
 
 @main.command()
@@ -158,11 +163,24 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
         summary = run_pipeline(input_path, machine_path, outdir, opts)
     except FeedoptError as exc:
         _fail(exc)
-    _warn(summary["warnings"], quiet)
+    ver = summary.get("verified")
+    failed = ver is not None and not ver["ok"]
+    # a failed verification gets its own error line below instead of the summary's warning
+    _warn([w for w in summary["warnings"] if not (failed and w.startswith("the servo simulation still exceeds"))],
+          quiet)
     if as_json:
         click.echo(dumps(summary))
     if not quiet:
         _print_run_summary(summary)
+    if failed:
+        # the files are written (the summary says verified.ok: false); the exit code says so
+        from .io.reports import exceeded_limits
+
+        what = "; ".join(exceeded_limits(ver)) or "a limit"
+        click.echo(f"feedopt: error: {input_path}: the servo simulation exceeds {what} after "
+                   f"{ver['rounds']} guarantee round(s); written anyway: {summary['outputs']['nc']} "
+                   "(summary verified.ok: false)", err=True)
+        sys.exit(1)
 
 
 def _model_label(summary: dict) -> str:
@@ -174,14 +192,12 @@ def _model_label(summary: dict) -> str:
 
 
 def _print_run_summary(summary: dict) -> None:
+    from .io.reports import cycle_time_line
+
     c = _console()
-    t, tp_ = summary["cycle_time_s"], summary["cycle_time_programmed_s"]
     c.print(f"[bold]{summary['input']}[/]: {summary['length_mm']:.3f} mm, {summary['spans']} span(s), "
             f"blocks {summary['blocks_cl']} -> {summary['blocks']}")
-    change = (tp_ - t) / tp_ * 100 if tp_ > 0 else 0.0
-    word = "saving" if change >= 0 else "slower than programmed by"
-    c.print(f"cycle time {tp_:.3f} s programmed -> {t:.3f} s {summary['schedule']} "
-            f"({word} {abs(change):.1f}%)")
+    c.print(cycle_time_line(summary), markup=False)
     pred = summary["predicted"]
     ratios = sorted(pred["max_ratio"].items(), key=lambda kv: -kv[1])
     binding = ", ".join(f"{k} {v:.2f}" for k, v in ratios[:4])
@@ -497,7 +513,9 @@ def _print_batch_table(summary: dict, runtime_s: float, jobs: int) -> None:
     for r in summary["files"]:
         times = ("-" if r["cycle_time_s"] is None
                  else f"{r['cycle_time_programmed_s']:.3f} -> {r['cycle_time_s']:.3f}")
-        saving = "-" if r["saving"] is None else f"{r['saving'] * 100:.1f}%"
+        # no saving against the tangential feed limit where nothing was programmed
+        saving = ("-" if r["saving"] is None or r.get("cycle_time_reference") == "tangential_limit"
+                  else f"{r['saving'] * 100:.1f}%")
         cpos = None if r["max_contour_position_mm"] is None else r["max_contour_position_mm"] * 1000
         cori = None if r["max_contour_orientation_rad"] is None else r["max_contour_orientation_rad"] * 1000
         status = r["status"] + (f": {r['message']}" if r["status"] not in ("ok", "skipped") and r["message"] else "")

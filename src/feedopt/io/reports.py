@@ -87,18 +87,70 @@ def dumps(obj) -> str:
     return json.dumps(_clean(obj), indent=2)
 
 
+#: the servo simulation's drive-ratio limit (simulate.verify_schedules: max ratio <= 1.01)
+DRIVE_RATIO_LIMIT = 1.01
+
+
+def exceeded_limits(verified: dict) -> list[str]:
+    """What the simulated schedule exceeds, each as "figure value > limit (+x%)"."""
+    out = []
+
+    def over(name, value, limit, unit, scale, digits):
+        if limit is not None and value > limit * (1 + 1e-9):
+            pct = f"+{(value / limit - 1) * 100:.1f}%" if limit > 0 else "limit 0"
+            out.append(f"{name} {value * scale:.{digits}f} {unit} > {limit * scale:g} {unit} ({pct})")
+
+    lim = verified.get("limits") or {}
+    over("contour error", verified["max_contour_position_mm"], lim.get("contour_position_mm"), "um", 1e3, 2)
+    over("orientation error", verified["max_contour_orientation_rad"], lim.get("contour_orientation_rad"),
+         "mrad", 1e3, 4)
+    over("drive ratio", verified["max_drive_ratio"], DRIVE_RATIO_LIMIT, "", 1.0, 3)
+    over("end overshoot", verified["end_overshoot_mm"], verified.get("end_overshoot_limit_mm"), "um", 1e3, 2)
+    return [" ".join(t.split()) for t in out]
+
+
+def cycle_time_line(summary: dict) -> str:
+    """The run's cycle time against its reference, saying where the reference comes from.
+
+    ``cycle_time_programmed_s`` is the time at the programmed feed; moves without one count at
+    the tangential feed limit. When nothing was programmed that reference ignores every axis
+    and contour limit, so no saving or loss is stated against it.
+    """
+    t, ref = summary["cycle_time_s"], summary["cycle_time_programmed_s"]
+    kind = summary.get("cycle_time_reference", "programmed_feed")
+    after = f"{t:.3f} s {summary['schedule']}"
+    if kind == "tangential_limit" or not ref > 0:
+        return (f"cycle time {after} (no feed programmed; at the tangential feed limit, which ignores "
+                f"the axis and contour limits, the path would take {ref:.3f} s)")
+    where = ("at the programmed feed" if kind == "programmed_feed" else
+             "at the programmed feed (the tangential feed limit where none is programmed)")
+    change = (ref - t) / ref * 100
+    verdict = f"saving {change:.1f}%" if change >= 0 else f"{-change:.1f}% longer than at the programmed feed"
+    return f"cycle time {ref:.3f} s {where} -> {after} ({verdict})"
+
+
+def _header_reference(summary: dict) -> str:
+    kind = summary.get("cycle_time_reference", "programmed_feed")
+    ref = summary["cycle_time_programmed_s"]
+    if kind == "tangential_limit":
+        return f"no feed programmed; at the tangential feed limit {ref:.3f} s"
+    if kind == "programmed_feed":
+        return f"programmed {ref:.3f} s"
+    return f"programmed, else tangential feed limit: {ref:.3f} s"
+
+
 def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
     """Render and write the run's files; returns the summary with the output paths."""
     summary = dict(res.summary)
     tp, machine = res.toolpath, res.machine
     header = [f"feedopt {__version__}", f"machine: {machine.source} ({machine.name})",
               f"input: {tp.source}", f"predicted cycle time: {summary['cycle_time_s']:.3f} s (feed moves; "
-              f"programmed {summary['cycle_time_programmed_s']:.3f} s)",
+              f"{_header_reference(summary)})",
               f"feed schedule: {summary['schedule']}; blocks {summary['blocks_cl']} CL -> {summary['blocks']}",
               f"feed mode: {'G93 inverse time' if res.inverse_time else 'G94 mm/min'}"
               + ("; coordinates: tooltip (TCP)" if res.tcp_out else "; coordinates: machine axes")]
     program = format_program(res.events, header, opts.nc, machine.kinematics.rotary_names, res.inverse_time,
-                             inch=tp.units == "inch")
+                             inch=tp.units == "inch", tape_marks=getattr(tp, "tape_marks", (None, None)))
     files = {f"{stem}.nc": program, f"{stem}.blocks.csv": blocks_csv(res)}
     if opts.trajectory:
         files[f"{stem}.traj.csv"] = trajectory_csv(res)
