@@ -213,38 +213,42 @@ class Local:
     dh2: np.ndarray
 
 
-def _interval_times(s: np.ndarray, h: np.ndarray, h1: np.ndarray, at_start: bool, at_end: bool):
-    """Durations of the grid intervals and their partials in h and h' at both ends.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
+_GL_X, _GL_W = 0.5 * (_GL_X + 1.0), 0.5 * _GL_W
 
-    Hermite quadrature of dt/ds = h^(-2/3); an interval touching a path end (h = 0 there,
-    h linear from rest) takes 3 d h^(-2/3) of its other end. Returns dt (n-1,) and a dict
-    of partials ``(side, var) -> (n-1,)``.
+
+def _interval_times(s: np.ndarray, h: np.ndarray, h1: np.ndarray, at_start: bool, at_end: bool):
+    r"""Durations of the grid intervals, :math:`Δ = \int ds / f = \int h^{-2/3} ds`, and their
+    partials in h and h' at both ends.
+
+    h between two grid points is the cubic Hermite interpolant of (h, h') at its ends, and the
+    integral is taken by 5-point Gauss-Legendre; an interval touching a path end, where h = 0
+    and the integrand is singular, substitutes s = a + d u^3 (at the start; mirrored at the
+    end), which makes it smooth. Returns dt (n-1,) and a dict ``(side, var) -> (n-1,)``.
     """
-    hc = np.maximum(h, _H_FLOOR)
-    g = hc ** (-2 / 3)
-    g_h = -(2 / 3) * hc ** (-5 / 3)
-    gp = g_h * h1                                   # dg/ds
-    gp_h = (10 / 9) * hc ** (-8 / 3) * h1
-    gp_h1 = g_h
     d = np.diff(s)
-    a, b = slice(None, -1), slice(1, None)
-    dt = 0.5 * d * (g[a] + g[b]) + d * d / 12.0 * (gp[a] - gp[b])
+    m = d.size
+    x = np.broadcast_to(_GL_X, (m, _GL_X.size))
+    th = x.copy()
+    jac = d[:, None] * np.ones_like(x)
+    if at_start and m:
+        th[0] = x[0] ** 3
+        jac[0] = 3 * d[0] * x[0] ** 2
+    if at_end and m:
+        th[-1] = 1 - (1 - x[-1]) ** 3
+        jac[-1] = 3 * d[-1] * (1 - x[-1]) ** 2
+    t2, t3 = th * th, th * th * th
+    H00, H10, H01, H11 = 1 - 3 * t2 + 2 * t3, th - 2 * t2 + t3, 3 * t2 - 2 * t3, t3 - t2
+    D = d[:, None]
+    hq = (H00 * h[:-1, None] + D * H10 * h1[:-1, None] + H01 * h[1:, None] + D * H11 * h1[1:, None])
+    hq = np.maximum(hq, _H_FLOOR)
+    w = _GL_W[None, :] * jac
+    dt = (w * hq ** (-2 / 3)).sum(axis=1)
+    g = w * (-2 / 3) * hq ** (-5 / 3)
     parts = {
-        ("a", "h"): 0.5 * d * g_h[a] + d * d / 12.0 * gp_h[a],
-        ("a", "h1"): d * d / 12.0 * gp_h1[a],
-        ("b", "h"): 0.5 * d * g_h[b] - d * d / 12.0 * gp_h[b],
-        ("b", "h1"): -d * d / 12.0 * gp_h1[b],
+        ("a", "h"): (g * H00).sum(axis=1), ("a", "h1"): (g * D * H10).sum(axis=1),
+        ("b", "h"): (g * H01).sum(axis=1), ("b", "h1"): (g * D * H11).sum(axis=1),
     }
-    for first, other in ((at_start, "b"), (at_end, "a")):
-        if not first or d.size == 0:
-            continue
-        k = 0 if other == "b" else d.size - 1
-        side = slice(1, None) if other == "b" else slice(None, -1)
-        gk, ghk = g[side][k], g_h[side][k]
-        dt[k] = 3.0 * d[k] * gk
-        for key in parts:
-            parts[key][k] = 0.0
-        parts[(other, "h")][k] = 3.0 * d[k] * ghk
     return dt, parts
 
 

@@ -1,0 +1,173 @@
+"""The servo-response contour model (response.py): against a scipy.signal simulation of each
+G(s), its sensitivities against finite differences, and against the servo simulation on the
+blade, where the truncated K1..K3 series is several times off."""
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from feedopt import optimize as opt
+from feedopt.constraints import kinematic
+from feedopt.feed import FeedSpline, feed_knots, feed_time_law
+from feedopt.machine import load_machine
+from feedopt.pipeline import RunOptions, compute, fit_segments, load
+from feedopt.response import Response, _phi, axis_modes, linear_scan, modal_system
+from feedopt.servo import pid_closed_loop
+from feedopt.verify import verify_schedules
+
+ROOT = Path(__file__).resolve().parents[1]
+AC = ROOT / "configs" / "thesis-5axis-ac.yaml"
+BLADE = ROOT / "samples" / "ac5_blade.csv"
+
+
+def test_phi_functions_against_their_integrals():
+    # phi_k(z) = int_0^1 e^{z(1-t)} t^(k-1)/(k-1)! dt, on both sides of the Taylor switch
+    from math import factorial
+
+    t = np.linspace(0.0, 1.0, 200001)
+    for z in (-1e-6, -0.3, -0.49, -0.51, -2.0, -40.0, 0.2 + 0.4j):
+        ph = _phi(np.array([z]))[:, 0]
+        for k in range(1, 6):
+            f = np.exp(z * (1 - t)) * t ** (k - 1) / factorial(k - 1)
+            ref = np.trapezoid(f, t) if hasattr(np, "trapezoid") else np.trapz(f, t)
+            assert abs(ph[k] - ref) <= 1e-9 * max(1.0, abs(ref)), (z, k)
+
+
+def test_linear_scan_matches_the_recursion():
+    rng = np.random.default_rng(1)
+    p = np.array([-6.1, -180.0, -33.0])
+    dt = rng.uniform(1e-4, 0.05, 3000)  # total decay far beyond one chunk
+    b = rng.standard_normal((dt.size, 4, p.size))
+    x = linear_scan(dt[:, None] * p, b, np.ones((4, p.size)))
+    ref = np.ones((4, p.size))
+    for i in range(dt.size):
+        ref = np.exp(p * dt[i]) * ref + b[i]
+        if i in (0, 999, dt.size - 1):
+            assert np.allclose(x[i + 1], ref, rtol=1e-10, atol=1e-12)
+
+
+def test_modes_reproduce_the_error_transfer_function():
+    # H(s) s^2 = 1 - G(s) for plant + PID; residues against scipy.signal.freqs
+    num, den = pid_closed_loop(6.57, 0.48, 1.59, 7.0e-3, 2.36e-2, 10.0, 50.0, 0.3)
+    m = axis_modes(num, den)
+    assert m.order == 2 and abs(m.static) < 1e-12
+    w = np.logspace(-1, 4, 50)
+    s = 1j * w
+    H = (m.residues[None, :] / (s[:, None] - m.poles[None, :])).sum(axis=1)
+    _, G = signal.freqs(num, den, worN=w)
+    assert np.allclose(H * s ** 2, 1 - G, rtol=1e-9, atol=1e-12)
+
+
+def _random_axes(rng, k):
+    """Random smooth axis trajectories q(s) (sums of sines) with exact s-derivatives."""
+    amp = rng.uniform(0.5, 5.0, (3, k)) * np.array([1, 1, 1, 0.02, 0.05])[None, :k]
+    w = rng.uniform(0.05, 0.6, (3, k))
+    ph = rng.uniform(0, 2 * np.pi, (3, k))
+
+    def q(s, d=0):
+        arg = w[None] * np.asarray(s)[:, None, None] + ph[None]
+        return (amp[None] * w[None] ** d * np.sin(arg + d * np.pi / 2)).sum(axis=1)
+
+    return q
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_response_against_scipy_simulation_of_each_loop(seed):
+    """Tracking errors of every thesis loop along a random smooth motion from rest to rest,
+    against scipy.signal.lsim of G(s) on a fine time grid: within 1e-4 of the peak error."""
+    rng = np.random.default_rng(seed)
+    machine = load_machine(AC)
+    k = len(machine.axes)
+    q = _random_axes(rng, k)
+    L = 40.0
+    knots = feed_knots(L, 1.0)
+    n = knots.size - 6
+    coef = rng.uniform(20.0, 60.0, n) ** 1.5 * np.sin(np.linspace(0, np.pi, n)) ** 0.3
+    coef[0] = coef[-1] = 0.0
+    feed = FeedSpline(knots, coef, L)
+    # the optimizer's kind of grid: uniform, crowding toward the ends
+    span = knots[6] - knots[5]
+    ends = span * (np.arange(1, 16) / 16.0) ** 2
+    s = np.unique(np.concatenate([np.linspace(0, L, 6 * (knots.size - 11) + 1), ends, L - ends]))
+    sp = feed.spline
+    h, h1, h2 = np.maximum(sp(s), 0.0), sp(s, 1), sp(s, 2)
+    geom = SimpleNamespace(q1=q(s, 1), q2=q(s, 2), q3=q(s, 3))
+    kin = kinematic(geom, h, h1, h2)
+    resp = Response(modal_system(machine))
+    x, _ = resp.states(s, h, h1, kin)
+    e_model = resp.errors(x, kin, q(s), q(s[:1]))
+    # reference: the commanded axes on a fine time grid through each continuous G(s)
+    law = feed_time_law(feed, 5e-6)
+    tt, ss = law.t_s[:-1], law.s_mm[:-1]  # lsim wants equal steps: drop the exact end sample
+    qt = q(ss)
+    t_at = np.interp(s, ss, tt)
+    for j, ax in enumerate(machine.axes):
+        u = qt[:, j] - qt[0, j]
+        _, y, _ = signal.lsim((ax.num, ax.den), u, tt)
+        e_ref = np.interp(t_at, tt, u - y)
+        peak = np.abs(e_ref).max()
+        assert np.abs(e_model[:, j] - e_ref).max() <= 1e-4 * peak, (ax.name, peak)
+
+
+@pytest.fixture(scope="module")
+def blade_problem():
+    tp, m = load(BLADE, AC)
+    seg = fit_segments(tp, m)[0]
+    prob = opt.setup(seg.path, m, np.inf, None, seg.c_start, False)
+    return prob, opt.initial_feed(prob)
+
+
+def test_window_sensitivities_against_finite_differences(blade_problem):
+    prob, coef = blade_problem
+    rng = np.random.default_rng(3)
+    coef = coef * (1 + 0.1 * rng.standard_normal(coef.size))
+    coef[0] = coef[-1] = 0.0
+    assert prob.nonlocal_constraints
+    for lo in (0, prob.n_coef // 2):
+        hi = min(lo + 60, prob.n_coef)
+        win = opt._Window(prob, lo, hi, coef)
+        rs = [r for r in win.ratios(coef, jac=True) if r.jac is not None]
+        assert {r.names[0] for r in rs} == {"contour_position", "contour_orientation"}
+        for c in (1, 17, 40):
+            d = 1e-6 * coef[lo + c]
+            cp, cm = coef.copy(), coef.copy()
+            cp[lo + c] += d
+            cm[lo + c] -= d
+            for r in rs:
+                vp = [x for x in win.ratios(cp) if x.names == r.names][0].value[:, 0]
+                vm = [x for x in win.ratios(cm) if x.names == r.names][0].value[:, 0]
+                fd = (vp - vm) / (2 * d)
+                assert np.abs(fd - r.jac[:, c]).max() <= 1e-5 * np.abs(fd).max() + 1e-12, (r.names, lo, c)
+
+
+def test_window_values_continue_the_whole_segment(blade_problem):
+    # a window started from the state at its entry gives the whole segment's values
+    prob, coef = blade_problem
+    full = {r.names[0]: r.value[:, 0] for r in prob.ratios(coef) if r.names[0].startswith("contour")}
+    win = opt._Window(prob, prob.n_coef // 3, prob.n_coef // 3 + 60, coef)
+    for r in win.ratios(coef):
+        if r.names[0] in full:
+            assert np.allclose(r.value[:, 0], full[r.names[0]][win.g], rtol=1e-9, atol=1e-12)
+
+
+def test_blade_response_model_agrees_with_the_simulation_where_the_series_does_not():
+    """On the bundled blade's schedule the response model's predicted contour error is within
+    10% of the servo simulation of that schedule; the truncated series, evaluated on the same
+    feed, over-predicts it several-fold (MODEL.md section 3)."""
+    from feedopt.machine import with_tracking_model
+
+    res = compute(BLADE, AC, RunOptions(verify=False))
+    ver = verify_schedules(res.machine, res.schedules)
+    sim = ver.summary["max_contour_position_mm"]
+    pred = res.summary["predicted"]["max_contour_position_mm"]
+    assert abs(pred / sim - 1) <= 0.10, (pred, sim)
+    sc = res.schedules[0]
+    path, machine, cap, spacing, c_start, programmed = sc.problem.setup_args
+    series = opt.setup(path, with_tracking_model(machine, "series"), cap, spacing, c_start, programmed,
+                       sc.problem.extra_s)
+    assert np.array_equal(series.knots, sc.feed.knots)
+    ratio = [r for r in series.ratios(sc.feed.coef) if r.names == ("contour_position",)][0]
+    pred_series = float(ratio.value.max()) * machine.contour_position_mm
+    assert pred_series / sim >= 3.0, (pred_series, sim)
