@@ -126,7 +126,7 @@ def tracking_model_table(shared: bool) -> None:
     cases += shared_cases(shared)
     for src, mach in cases:
         planar = load_machine(mach).kinematics.kind in ("xy", "xyz")
-        runs = [("maclaurin", "series"), ("fitted", "series")] + ([("maclaurin", "two-axis")] if planar else [])
+        runs = [("series", "series"), ("fitted", "series")] + ([("series", "two-axis")] if planar else [])
         for model, contour in runs:
             t0 = time.perf_counter()
             res = compute(src, mach, RunOptions(tracking_model=model, contour_model=contour))
@@ -164,6 +164,49 @@ def verification_table(shared: bool) -> None:
               f"{'yes' if v['ok'] else 'NO':>3} {rt:9.1f}")
     print("contour: true (closest-point) error on the ZOH simulation of each G(s); drive: largest axis "
           "v/a/j ratio of the sampled commands; overshoot: tangential, past the path ends (reported only).\n")
+
+
+def response_table(shared: bool) -> None:
+    """Issue 11's acceptance: the servo-response model against the simulation, on every bundled
+    and public 5-axis input, with the series model beside it; feedopt run defaults otherwise."""
+    print("## Servo-response model (default) and K1..K3 series, feedopt run defaults (guarantee loop on)")
+    print(f"{'file':46} {'model':8} {'T s':>8} {'1st sim':>7} {'rounds':>6} {'pred um':>8} {'sim um':>7} "
+          f"{'pred/sim':>8} {'pred mrad':>9} {'sim mrad':>8} {'pred/sim':>8} {'drive':>6} {'free':>6} "
+          f"{'ok':>3} {'wall s':>7}")
+    cases = [(ROOT / "samples" / f, ROOT / "configs" / "thesis-5axis-ac.yaml")
+             for f in ("ac5_blade.csv", "ac5_blade.ngc", "ac5_blade.apt")]
+    cases += shared_cases(shared)
+    for src, mach in cases:
+        for model in ("response", "series"):
+            t0 = time.perf_counter()
+            res = compute(src, mach, RunOptions(tracking_model=model))
+            rt = time.perf_counter() - t0
+            v, p = res.summary["verified"], res.summary["predicted"]
+
+            def ratio(a, b):
+                return f"{a / b:8.3f}" if b > 0 else f"{'-':>8}"
+
+            print(f"{src.name:46} {model:8} {res.summary['cycle_time_s']:8.3f} "
+                  f"{'yes' if v['first_simulation_ok'] else 'no':>7} {v['rounds']:6d} "
+                  f"{p['max_contour_position_mm'] * 1000:8.2f} {v['max_contour_position_mm'] * 1000:7.2f} "
+                  f"{ratio(p['max_contour_position_mm'], v['max_contour_position_mm'])} "
+                  f"{p['max_contour_orientation_rad'] * 1000:9.4f} {v['max_contour_orientation_rad'] * 1000:8.4f} "
+                  f"{ratio(p['max_contour_orientation_rad'], v['max_contour_orientation_rad'])} "
+                  f"{v['max_drive_ratio']:6.3f} {v['free_time_fraction']:6.1%} {'yes' if v['ok'] else 'NO':>3} "
+                  f"{rt:7.1f}")
+    print("pred: the optimizer's model on the final schedule; sim: the ZOH servo simulation (closest-point "
+          "contour error); 1st sim: the first simulation already within every limit; rounds: guarantee "
+          "rounds run; free: share of cycle time with no limit within 10% of binding (simulated).\n")
+    from feedopt.compare import compare
+
+    res = compare(ROOT / "samples" / "ac5_blade.csv", ROOT / "configs" / "thesis-5axis-ac.yaml")
+    cases = {c["case"]: c for c in res["cases"]}
+    slow, opt = cases["uniform slow"], cases["optimized"]
+    print(f"feedopt compare samples/ac5_blade.csv: uniform slow {slow['feed_mm_s']:.2f} mm/s {slow['cycle_time_s']:.3f} s "
+          f"(contour {slow['max_contour_position_mm'] * 1000:.2f} um, drive {slow['max_drive_ratio']:.2f}), "
+          f"optimized {opt['cycle_time_s']:.3f} s (contour {opt['max_contour_position_mm'] * 1000:.2f} um, "
+          f"drive {opt['max_drive_ratio']:.3f}, within limits: {'yes' if opt['ok'] else 'no'}): "
+          f"{1 - opt['cycle_time_s'] / slow['cycle_time_s']:.1%} shorter (target 20%)\n")
 
 
 def compare_table() -> None:
@@ -205,12 +248,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", action="store_true", help="also run the public toolpaths (slow)")
     ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--response", action="store_true", help="only the servo-response table")
     a = ap.parse_args()
+    if a.response:
+        response_table(a.shared)
+        return
     sample_table()
     finite_difference_table()
     if not a.skip_scaling:
         scaling_table()
     verification_table(a.shared)
+    response_table(a.shared)
     tracking_model_table(a.shared)
     compare_table()
     if a.shared:

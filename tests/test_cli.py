@@ -134,11 +134,15 @@ def test_compare_json():
         assert r.exit_code == 0, r.output
         return {c["case"]: c for c in json.loads(r.stdout)["cases"]}["optimized"]
 
-    series = optimized("--contour-model", "series")
+    series = optimized("--contour-model", "series", "--tracking-model", "series")
     fitted = optimized("--contour-model", "series", "--tracking-model", "fitted")
+    response = optimized("--contour-model", "series")
     assert series["ok"] and fitted["ok"] and fitted["cycle_time_s"] < series["cycle_time_s"]
     assert opt["cycle_time_s"] < series["cycle_time_s"]
     assert fitted["cycle_time_s"] < 1.2 * fast["cycle_time_s"]
+    # the loops' own response (the default tracking model) plans at least as well as the
+    # steady-circle model on this planar path, and within the simulated limits
+    assert response["ok"] and response["cycle_time_s"] < 1.02 * opt["cycle_time_s"]
 
 
 def test_feed_mode_and_coordinates(tmp_path):

@@ -309,19 +309,38 @@ class ResponseContour(ContourError):
         N0 = E - np.einsum("ni,ni->n", E, d)[:, None] * d
         return np.linalg.norm(N0, axis=1), N0, J
 
-    def map_errors(self, geom: GridGeometry, e: np.ndarray, dE: np.ndarray | None = None) -> Ratios:
-        """Ratios from axis errors e (n, k) and, if given, their sensitivities dE (n, nw, k)."""
+    def map_errors(self, geom: GridGeometry, e: np.ndarray, dE: np.ndarray | None = None,
+                   tail: tuple | None = None) -> Ratios:
+        """Ratios from axis errors e (n, k) and, if given, their sensitivities dE (n, nw, k).
+
+        ``tail`` (errors (T, k), sensitivities (T, nw, k) or None) are the axis errors after
+        the segment's stop: the last grid point (the end, at rest) takes the largest of its
+        own error and theirs, seen in the end point's frame as the simulation sees them."""
         eps, N0, J = self._normal(geom, e)
-        scale = geom.scale_position if self.kind == "position" else geom.scale_orientation
-        lim = self.limit if scale is None else self.limit * scale
         jac = None
         if dE is not None:
-            u = np.where(eps[:, None] > 0, N0 / np.where(eps > 0, eps, 1.0)[:, None], 0.0)
-            # d|N e| = u . (N de) = u . de, as u lies in the normal plane
-            w = np.einsum("ni,nik->nk", u, J)
-            jac = (dE @ w[:, :, None])[..., 0] / np.broadcast_to(lim, eps.shape)[:, None]
+            jac = self._jac(eps, N0, J, dE)
+        if tail is not None:
+            e_t, dE_t = tail
+            eps_t, N0_t, J_t = self._normal(geom.subset(np.full(e_t.shape[0], eps.size - 1)), e_t)
+            k = int(np.argmax(eps_t))
+            if eps_t[k] > eps[-1]:
+                eps[-1] = eps_t[k]
+                if jac is not None:
+                    jac[-1] = self._jac(eps_t[k:k + 1], N0_t[k:k + 1], J_t[k:k + 1], dE_t[k:k + 1])[0]
+        scale = geom.scale_position if self.kind == "position" else geom.scale_orientation
+        lim = self.limit if scale is None else self.limit * scale
+        if jac is not None:
+            jac = jac / np.broadcast_to(lim, eps.shape)[:, None]
         z = np.zeros((eps.size, 1))
         return Ratios((self.family,), (eps / lim)[:, None], z, z, z, False, jac)
+
+    @staticmethod
+    def _jac(eps, N0, J, dE):
+        u = np.where(eps[:, None] > 0, N0 / np.where(eps > 0, eps, 1.0)[:, None], 0.0)
+        # d|N e| = u . (N de) = u . de, as u lies in the normal plane
+        w = np.einsum("ni,nik->nk", u, J)
+        return (dE @ w[:, :, None])[..., 0]
 
     def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
         """Predicted error (n,) where every point runs at its own feed f as if it were constant
@@ -338,9 +357,10 @@ class ResponseContour(ContourError):
         cached = getattr(kin, "_response_errors", None)
         if cached is None:
             x, _ = self.response.states(geom.s, kin.h, kin.h1, kin)
-            cached = self.response.errors(x, kin, geom.q, geom.q[0])
+            e = self.response.errors(x, kin, geom.q, geom.q[0])
+            cached = (e, self.response.tail(x[-1], geom.q[-1] - geom.q[0]))
             kin._response_errors = cached
-        return self.map_errors(geom, cached)
+        return self.map_errors(geom, cached[0], tail=cached[1])
 
 
 def build_constraints(machine: Machine, programmed_feed: bool = True) -> list[Constraint]:

@@ -389,7 +389,11 @@ class _Window:
             x, aux = resp.states(self.geom.s, h, h1, kin, self.x_entry, self.at_start, self.at_end, want=jac)
             e = resp.errors(x, kin, self.geom.q, self.q_start)
             dE = resp.sensitivities(aux, x, kin, self.band, self.start, self.lo, self.hi - self.lo) if jac else None
-            out += [c.map_errors(self.geom, e, dE) for c in self.nonlocal_]
+            tail = None
+            if self.at_end:
+                tail = resp.tail(x[-1], self.geom.q[-1] - self.q_start,
+                                 resp.last_state_sensitivity if jac else None)
+            out += [c.map_errors(self.geom, e, dE, tail) for c in self.nonlocal_]
         return out
 
     def worst(self, coef) -> float:

@@ -40,6 +40,8 @@ _CHUNK_DECAY = 200.0
 #: below this |z| the phi functions come from their Taylor series (no cancellation)
 _PHI_TAYLOR = 0.5
 _H_FLOOR = 1e-12
+#: times after a segment's stop at which the model looks at the loops' overshoot
+TAIL_POINTS = 48
 
 
 @dataclass(frozen=True)
@@ -193,6 +195,12 @@ def linear_scan(pdt: np.ndarray, b: np.ndarray, x0: np.ndarray | None = None) ->
     while a < n:
         e = int(np.searchsorted(cum, cum[a] + _CHUNK_DECAY, side="right")) - 1
         e = min(max(e, a + 1), n)
+        if e == a + 1:
+            # one interval decaying past the budget on its own (the feed all but stops): the
+            # plain step, whose e^z merely underflows
+            out[a + 1] = np.exp(P[a]) * out[a] + b[a]
+            a = e
+            continue
         c = np.cumsum(P[a:e], axis=0)               # sum_{l<=i} p dt within the chunk
         E = np.exp(c)                                # E_{i+1} relative to the chunk start
         acc = np.cumsum(b[a:e] * np.exp(-c), axis=0)
@@ -344,4 +352,24 @@ class Response:
             rows = np.broadcast_to(np.arange(n)[:, None], cols.shape)
             np.add.at(Ds, (rows[ok], cols[ok]), val[ok])
             dE = np.where(self.sys.series[None, None, :], Ds, dE)
+        self.last_state_sensitivity = S[-1]
         return dE
+
+    def tail(self, x_end: np.ndarray, dq_end: np.ndarray, S_end: np.ndarray | None = None):
+        """Axis errors (T, k) after the segment stops, at TAIL_POINTS times out to the loops'
+        memory, and their sensitivities (T, nw, k) from those of the final state (nw, M).
+
+        The commands hold still, so every mode decays on its own, :math:`x_i e^{p_i τ}`; the
+        loops overshoot the end point (type 2) and that is what a stop's contour error is made
+        of. Series axes stop with their command. ``dq_end`` is q(end) - q(start) (static term).
+        """
+        sys_ = self.sys
+        tau = np.geomspace(1e-4, 5.0 / max(sys_.slowest_rate, 1e-9), TAIL_POINTS)
+        decay = np.exp(tau[:, None] * sys_.p[None, :])
+        e = ((decay * x_end[None, :]) @ sys_.R).real + sys_.static * dq_end
+        e[:, sys_.series] = 0.0
+        if S_end is None:
+            return e, None
+        dE = ((decay[:, None, :] * S_end[None, :, :]) @ sys_.R).real
+        dE[:, :, sys_.series] = 0.0
+        return e, dE

@@ -175,7 +175,8 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
 
     unverified = float(sum(sc.duration_s for sc in scheds))
     ver = verify_schedules(machine, scheds, end_overshoot_limit_mm)
-    best = (unverified, _snapshot(scheds), ver) if ver.summary["ok"] else None
+    first_ok = bool(ver.summary["ok"])
+    best = (unverified, _snapshot(scheds), ver) if first_ok else None
     rounds = tightened = relaxed = 0
     span = GRID_PER_SPAN
 
@@ -209,7 +210,9 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
                 # to lower the feed (its last resort scales the whole segment down)
                 only = (_support_min(prob, (~bad).astype(float)) == 0.0) | (coef < sc.feed.coef * (1 - 1e-9))
                 tightened += 1
-            elif ok:
+            elif ok and not prob.nonlocal_constraints:
+                # (the response model is the servo's own: where the simulation shows slack the
+                # model shows it too, and relaxing would only trade the limit for round-off)
                 pred = sc.predictions()
                 mark = np.zeros(prob.geom.s.size, dtype=bool)
                 for ratio, scale, name in ((rp, prob.geom.scale_position, "contour_position"),
@@ -254,6 +257,7 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
         _restore_snapshot(scheds, best[1])
         ver = best[2]
     out = dict(ver.summary)
-    out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, cycle_time_unverified_s=unverified,
+    out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, first_simulation_ok=first_ok,
+               cycle_time_unverified_s=unverified,
                loop_cost_s=float(sum(sc.duration_s for sc in scheds)) - unverified)
     return out
