@@ -1,4 +1,5 @@
 """Hostile files, the same for every reader: empty, binary, absurd lines, too few points."""
+import math
 import time
 
 import numpy as np
@@ -101,3 +102,62 @@ def test_builder_duplicates_and_swivel():
     b.add_point((0, 0, 0), (0, 0.6, 0.8), RAPID, np.nan, 3)
     b.add_point((1, 0, 0), (0, 0.6, 0.8), FEED, 100.0, 4)
     assert len(b.build()) == 3
+
+
+# ---------------------------------------------------------------- duplicate poses within noise
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_poses_repeated_within_noise_are_dropped_with_one_warning(tmp_path, fmt):
+    """Rows that repeat a pose up to rounding noise (tip within 1e-6 mm, axis within 1e-6 rad)
+    are one pose; each reader goes through the builder, so all three drop them alike."""
+    # axis (0, 0.2588190, 0.9659258) and (0, 0.2588191, 0.9659258): 9.0e-8 rad apart
+    # (hand-computed: the rows differ by 1e-7 in j; the normalised angle is ~1e-7 * 0.966)
+    rows = [(0, 0, 0, "0.2588190"), (1, 0, 0, "0.2588190"), (1, 0, 0, "0.2588191"),
+            (1.0000004, 0, 0, "0.2588190"), (2, 0, 0, "0.2588190")]
+    if fmt == "csv":
+        text = "x,y,z,i,j,k\n" + "".join(f"{x},{y},{z},0,{j},0.9659258\n" for x, y, z, j in rows)
+    elif fmt == "apt":
+        text = "FEDRAT/100\n" + "".join(f"GOTO/{x},{y},{z},0,{j},0.9659258\n" for x, y, z, j in rows)
+    else:  # G-code has no tool vector on an xyz machine: noise in the tip only
+        text = "G21 G90 G94 F100\nG0 X0 Y0 Z0\n" + "".join(f"G1 X{x} Y{y} Z{z}\n"
+                                                            for x, y, z, _ in rows[1:])
+    p = tmp_path / f"dup{FORMATS[fmt]}"
+    p.write_text(text)
+    tp = read(p, fmt)
+    assert tp.P_mm[:, 0].tolist() == [0, 1, 2]
+    dropped = [w for w in tp.warnings if "duplicate" in w]
+    assert len(dropped) == 1 and "dropped 2 consecutive duplicate points" in dropped[0]
+
+
+def test_noise_duplicates_compare_with_the_last_kept_point():
+    """A creep of sub-noise steps is not swallowed: each point is compared with the last kept."""
+    b = PointBuilder("t.csv", "csv")
+    for i in range(6):
+        b.add_point((0.6e-6 * i, 0, 0), (0, 0, 1), FEED, 100.0, i + 2)
+    b.add_point((1, 0, 0), (0, 0, 1), FEED, 100.0, 8)
+    tp = b.build()
+    # kept: 0, 1.2e-6 (2 steps from 0), 2.4e-6, then 1: steps 1, 3 and 5 are dropped
+    np.testing.assert_allclose(tp.P_mm[:, 0], [0, 1.2e-6, 2.4e-6, 1], rtol=0, atol=1e-15)
+    assert "dropped 3 consecutive duplicate points" in tp.warnings[0]
+
+
+def test_real_orientation_only_move_is_still_refused():
+    """Tip fixed, tool axis turning by more than the noise (1e-6 rad): today's error stays."""
+    b = PointBuilder("t.csv", "csv")
+    b.add_point((0, 0, 0), (0, 0, 1), FEED, 100.0, 2)
+    b.add_point((1, 0, 0), (0, 0, 1), FEED, 100.0, 3)
+    t = 5e-6  # rad, five times the noise
+    b.add_point((1, 0, 0), (0, math.sin(t), math.cos(t)), FEED, 100.0, 4)
+    with pytest.raises(InputError, match=r"t.csv:4: orientation-only feed move"):
+        b.build()
+
+
+def test_machine_axes_turning_at_a_still_pose_are_not_duplicates():
+    """G-code: C turning 180 deg with the tool vertical keeps tip and axis but moves the machine."""
+    b = PointBuilder("t.ngc", "gcode")
+    b.add_point((0, 0, 0), (0, 0, 1), FEED, 100.0, 2, axes=(0, 0, 0, 0, 0))
+    b.add_point((1, 0, 0), (0, 0, 1), FEED, 100.0, 3, axes=(1, 0, 0, 0, 0))
+    b.add_point((1, 0, 0), (0, 0, 1), RAPID, np.nan, 4, axes=(1, 0, 0, 0, math.pi))
+    b.add_point((2, 0, 0), (0, 0, 1), FEED, 100.0, 5, axes=(2, 0, 0, 0, math.pi))
+    tp = b.build()
+    assert len(tp) == 4 and not tp.warnings

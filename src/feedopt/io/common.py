@@ -20,9 +20,13 @@ MAX_LINE_CHARS = 16384
 AXIS_LENGTH_TOL = 0.01
 #: largest coordinate magnitude accepted [mm]: beyond any machine, so a wrong number or unit
 MAX_COORD_MM = 1e9
-#: points closer than this (and with the same tool axis) are duplicates
-DUP_TOL_MM = 1e-9
-DUP_TOL_RAD = 1e-9
+#: consecutive points whose tips agree within this [mm] and whose tool axes agree within
+#: DUP_TOL_RAD are one pose written twice (rounding noise of CAM output), not a move
+DUP_TOL_MM = 1e-6
+DUP_TOL_RAD = 1e-6
+#: a feed move whose tip moves less than this (relative to the coordinates' size) while the tool
+#: axis turns by more than DUP_TOL_RAD is an orientation-only move
+SWIVEL_TOL = 1e-9
 
 _NUM = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
 
@@ -176,18 +180,10 @@ class PointBuilder:
             raise InputError(path, int(line[k]), f"feed {feed[k]:g} mm/min is not finite "
                              "(check the number and its unit)")
 
-        dP = np.linalg.norm(np.diff(P, axis=0), axis=1)
-        dO = np.arccos(np.clip(np.einsum("ij,ij->i", O[1:], O[:-1]), -1.0, 1.0))
-        same_tip = dP <= DUP_TOL_MM * np.maximum(1.0, np.abs(P[1:]).max(axis=1))
-        same_axis = dO <= DUP_TOL_RAD
-        if axes is not None:
-            same_axes = np.all(np.abs(np.diff(axes, axis=0)) <= 1e-12 * np.maximum(1, np.abs(axes[1:])), axis=1)
-        else:
-            same_axes = np.ones_like(same_tip)
-        dup = same_tip & same_axis & same_axes
+        dup, still_tip, same_axis, dO = _noise_duplicates(P, O, axes)
         # Orientation-only feed moves (tip fixed while the tool axis turns) have no tooltip arc
         # length to parametrise by; rapids may do it freely.
-        swivel = same_tip & ~same_axis & (move[1:] == FEED)
+        swivel = still_tip & ~same_axis & (move[1:] == FEED)
         if swivel.any():
             k = int(np.argmax(swivel)) + 1
             raise InputError(path, int(line[k]), "orientation-only feed move: the tooltip stays at "
@@ -200,7 +196,8 @@ class PointBuilder:
         if ndup:
             first = int(line[1:][dup][0])
             self.warnings.append(f"{path}: dropped {ndup} consecutive duplicate point"
-                                 f"{'s' if ndup > 1 else ''} (first at line {first})")
+                                 f"{'s' if ndup > 1 else ''} (first at line {first}; same pose "
+                                 f"within {DUP_TOL_MM:g} mm and {DUP_TOL_RAD:g} rad)")
             # A statement standing before a dropped point moves to the next kept one:
             # its new index is the number of kept points before it.
             before = np.concatenate([[0], np.cumsum(keep)])
@@ -214,3 +211,40 @@ class PointBuilder:
                         line=line, statements=tuple(self.statements), has_orientation=has_orientation,
                         axes=axes, axis_names=tuple(axis_names) if axis_names else None, tcp=tcp,
                         units=units, warnings=tuple(self.warnings))
+
+
+_AXES_TOL = min(DUP_TOL_MM, DUP_TOL_RAD)
+
+
+def _noise_duplicates(P: np.ndarray, O: np.ndarray, axes: np.ndarray | None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Which points repeat the pose before them within :data:`DUP_TOL_MM` / :data:`DUP_TOL_RAD`.
+
+    Returns ``(dup, same_tip, same_axis, dO)``, each of length ``n - 1`` for points 1..n-1:
+    ``dup`` marks a point equal within noise to the last point kept before it (so a slow creep
+    of sub-tolerance steps is not swallowed whole); ``still_tip`` (tip still within
+    :data:`SWIVEL_TOL`) and ``same_axis`` compare each point with its predecessor and ``dO`` is
+    the angle between their tool axes [rad]. Machine axes (G-code), when given, must agree
+    within 1e-6 in their own unit (mm or rad) too: a rotary turning at a singular pose leaves
+    tip and axis still but moves the machine.
+    """
+    dP = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    dO = np.arccos(np.clip(np.einsum("ij,ij->i", O[1:], O[:-1]), -1.0, 1.0))
+    still_tip = dP <= SWIVEL_TOL * np.maximum(1.0, np.abs(P[1:]).max(axis=1))
+    same_axis = dO <= DUP_TOL_RAD
+    dup = (dP <= DUP_TOL_MM) & same_axis
+    if axes is not None:
+        dup &= np.all(np.abs(np.diff(axes, axis=0)) <= _AXES_TOL, axis=1)
+    # Candidates are rare: confirm each against the last point kept before it.
+    dropped = np.zeros(len(P), dtype=bool)
+    last = 0
+    for k in np.flatnonzero(dup) + 1:
+        if not dropped[k - 1]:
+            last = k - 1
+        turn = math.acos(min(1.0, max(-1.0, float(O[k] @ O[last]))))
+        if (float(np.linalg.norm(P[k] - P[last])) <= DUP_TOL_MM and turn <= DUP_TOL_RAD
+                and (axes is None or bool(np.all(np.abs(axes[k] - axes[last]) <= _AXES_TOL)))):
+            dropped[k] = True
+        else:
+            dup[k - 1] = False
+    return dup, still_tip, same_axis, dO
