@@ -274,6 +274,32 @@ def test_circle_after_rapid_is_all_rapid_and_inch_arcs_convert(tmp_path):
     np.testing.assert_allclose(np.linalg.norm(tp.P_mm[arc], axis=1), 25.4, atol=1e-9)
 
 
+def test_circle_without_radius_takes_it_from_the_current_point(tmp_path):
+    """SOLIDWORKS CAM / CAMWorks: CIRCLE/xc,yc,zc,i,j,k has no radius; the arc runs through the
+    current point, so the radius is its distance from the axis (here 5 mm, in the XY plane, with
+    the start 2 mm above the centre's height: only the in-plane distance counts)."""
+    c = np.array([95.0, 44.249705, -3.0])
+    start = c + [5.0, 0.0, 2.0]
+    end = c + [0.0, -5.0, 2.0]  # a quarter turn clockwise seen from +Z (axis -Z)
+    tp = apt(tmp_path, f"GOTO/{start[0]:.10g},{start[1]:.10g},{start[2]:.10g}", "FEDRAT/500",
+             "CIRCLE/95.,44.249705,-3.,0,0,-1.",
+             f"GOTO/{end[0]:.10g},{end[1]:.10g},{end[2]:.10g}", chord_tol_mm=0.001)
+    P = tp.P_mm
+    np.testing.assert_array_equal(P[0], start)
+    np.testing.assert_array_equal(P[-1], end)
+    np.testing.assert_allclose(np.linalg.norm(P[:, :2] - c[:2], axis=1), 5.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(P[:, 2], start[2], rtol=0, atol=1e-12)
+    ang = np.unwrap(np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0]))
+    assert (np.diff(ang) < 0).all() and ang[-1] - ang[0] == pytest.approx(-math.pi / 2)
+    mid = (P[1:, :2] + P[:-1, :2]) / 2
+    assert (5.0 - np.linalg.norm(mid - c[:2], axis=1)).max() <= 0.001 * (1 + 1e-9)
+    # the same arc with the radius written out gives the same points
+    tp5 = apt(tmp_path, f"GOTO/{start[0]:.10g},{start[1]:.10g},{start[2]:.10g}", "FEDRAT/500",
+              "CIRCLE/95.,44.249705,-3.,0,0,-1.,5",
+              f"GOTO/{end[0]:.10g},{end[1]:.10g},{end[2]:.10g}", chord_tol_mm=0.001)
+    np.testing.assert_allclose(tp5.P_mm, P, rtol=0, atol=1e-12)
+
+
 def test_arc_points_function_is_exact_at_the_ends():
     pts, t = arc_points(np.array([3.0, 0, 0]), np.array([-3.0, 0, 0]), np.zeros(3),
                         np.array([0, 0, 1.0]), 0.01)
@@ -301,7 +327,9 @@ def test_inconsistent_circle_start(tmp_path):
     (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0,1,10", "GODLTA/0,0,1"], 3, "not followed by its GOTO"),
     (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0,1,10", "FROM/0,0,0"], 3, "CIRCLE at line 2"),
     (["CIRCLE/0,0,0,0,0,1,10", "GOTO/0,10,0"], 1, "no start point"),
-    (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0,1"], 2, "truncated CIRCLE"),
+    (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0"], 2, "truncated CIRCLE"),
+    (["GOTO/0,0,5", "CIRCLE/0,0,0,0,0,1", "GOTO/0,10,0"], 2, "radius would be zero"),
+    (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0,1", "GOTO/0,10.1,0"], 3, "inconsistent CIRCLE"),
     (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0,1,-10"], 2, "radius -10 must be positive"),
     (["GOTO/10,0,0", "CIRCLE/0,0,0,0,0,2,10"], 2, "tool axis (0, 0, 2)"),
     (["GOTO/10,0,0", "CIRCLE/0,0,nan,0,0,1,10"], 2, "CIRCLE zc is nan"),

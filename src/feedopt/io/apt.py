@@ -92,7 +92,9 @@ def read_apt(path: str | Path, chord_tol_mm: float = 0.001) -> Toolpath:
       ``Toolpath.units`` is the unit in effect at the first CL point.
     * ``CIRCLE/xc,yc,zc,i,j,k,r[,...]`` then ``GOTO``: the arc runs counter-clockwise about
       (i, j, k) from the current position to the GOTO and is replaced by chords within
-      ``chord_tol_mm``. An endpoint back at the start is a full circle; a change of height along
+      ``chord_tol_mm``. Without ``r`` (SOLIDWORKS CAM / CAMWorks write
+      ``CIRCLE/xc,yc,zc,i,j,k``) the radius is the current position's distance from the axis,
+      in the arc's plane. An endpoint back at the start is a full circle; a change of height along
       the axis is spread evenly (a helix). The tool axis is interpolated along the arc.
     * ``CYCLE/<kind>,...`` (including ``CYCLE/INIT`` and ``CYCLE/ON``) to ``CYCLE/OFF``: the
       GOTOs are hole positions. They are kept as statements, still update the current position
@@ -324,15 +326,23 @@ class _AptReader:
             raise self.error(st.line, f"CIRCLE inside the CYCLE of line {self.cycle_line}")
         if self.pos is None:
             raise self.error(st.line, "CIRCLE before any position: the arc has no start point")
-        if len(st.args) < 7:
-            raise self.error(st.line, "truncated CIRCLE: expected xc,yc,zc,i,j,k,r, got "
+        if len(st.args) < 6:
+            raise self.error(st.line, "truncated CIRCLE: expected xc,yc,zc,i,j,k[,r], got "
                              f"{len(st.args)} values")
         v = self.numbers(st, ("xc", "yc", "zc", "i", "j", "k", "r"))
-        r = v[6] * self.scale
-        if r <= 0:
-            raise self.error(st.line, f"CIRCLE radius {v[6]:g} must be positive")
         axis = np.array(check_axis((v[3], v[4], v[5]), self.path, st.line))
         centre = np.array(v[:3]) * self.scale
+        if len(v) == 6:
+            # SOLIDWORKS CAM / CAMWorks: centre and axis only; the arc runs through the current
+            # position, so the radius is its distance from the axis.
+            r = float(np.linalg.norm(_radial(self.pos, centre, axis)[0]))
+            if r <= 0:
+                raise self.error(st.line, "CIRCLE without a radius, and the current position is "
+                                 "on its axis: the radius would be zero")
+        else:
+            r = v[6] * self.scale
+            if r <= 0:
+                raise self.error(st.line, f"CIRCLE radius {v[6]:g} must be positive")
         _check_radius(self.path, st.line, "the arc start (current position)", self.pos,
                       centre, axis, r)
         self.circle = _Circle(st.line, centre, axis, r)
