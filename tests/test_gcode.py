@@ -403,7 +403,7 @@ def test_absolute_arc_centre_g90_1(tmp_path):
 
 
 @pytest.mark.parametrize("block, message", [
-    ("G2 X10 Y0 I5.01 J0", "inconsistent arc"),
+    ("G2 X10 Y0 I5.1 J0", "inconsistent arc"),
     ("G2 X10 Y0 R4.9", "too small"),
     ("G2 X0 Y0 R5", "full circle"),
     ("G2 X10 Y0", "arc without I J or R"),
@@ -421,6 +421,76 @@ def test_slightly_inconsistent_arc_radius_is_accepted(tmp_path):
     # CAM output rounded to 3 decimals: the end radius is 0.0015 mm off.
     tp = read(tmp_path, "G0 X0 Y0 Z0\nG2 X10.0015 Y0 I5 J0 F100\n")
     assert np.array_equal(tp.P_mm[-1], [10.0015, 0, 0])
+
+
+def _spiral_check(tp, line, start, centre, r0, r1, sweep, tol):
+    """The points of ``line`` start after ``start``, end exactly at its end, lie on the spiral
+    r = r0 + (r1 - r0) * turned / sweep about ``centre`` (XY) and stay within ``tol`` of it."""
+    k = np.flatnonzero(tp.line == line)
+    np.testing.assert_array_equal(tp.P_mm[k[0] - 1], start)  # the arc starts where the tool is
+    pts = tp.P_mm[np.concatenate([[k[0] - 1], k])]
+    rel = pts[:, :2] - centre
+    turned = np.concatenate([[0.0], np.cumsum(signed_angles(
+        np.column_stack([pts[:, :2], np.zeros(len(pts))]), np.append(centre, 0.0),
+        np.array([0, 0, 1.0])))])
+    assert turned[-1] == pytest.approx(sweep, abs=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(rel, axis=1), r0 + (r1 - r0) * turned / sweep,
+                               rtol=0, atol=1e-9)
+    # each chord stays within tol of the spiral between its ends (sampled densely)
+    worst = 0.0
+    for a, b, ta, tb in zip(pts[:-1, :2], pts[1:, :2], turned[:-1], turned[1:]):
+        th = np.linspace(ta, tb, 201)
+        a0 = math.atan2(*(rel[0][::-1]))
+        r = r0 + (r1 - r0) * th / sweep
+        q = centre + np.column_stack([r * np.cos(a0 + th), r * np.sin(a0 + th)])
+        d = b - a
+        u = np.clip((q - a) @ d / (d @ d), 0, 1)
+        worst = max(worst, float(np.linalg.norm(q - a - np.outer(u, d), axis=1).max()))
+    assert worst <= tol * (1 + 1e-6)
+    return pts
+
+
+def test_inch_arc_with_rounded_radii_runs_as_a_spiral(tmp_path):
+    """CAM output rounded to 4 decimals in inches: the end radius is 2.6 um longer than the
+    start radius (hand-computed below). LinuxCNC accepts up to 2 x 0.001 x sqrt 2 in; so does
+    feedopt, and the arc becomes a spiral from one radius to the other."""
+    tp = read(tmp_path, "G20 G17 G90 G94\nG0 X.7542 Y.9099 Z0\n"
+                        "G03 X.8154 Y.8153 I.0932 J-.0067 F10\n", chord_tol_mm=0.001)
+    s, e, c = np.array([.7542, .9099]), np.array([.8154, .8153]), np.array([.7542 + .0932,
+                                                                             .9099 - .0067])
+    r0, r1 = math.hypot(.0932, -.0067) * 25.4, math.hypot(*(e - c)) * 25.4
+    assert 2.5e-3 < r1 - r0 < 2.7e-3  # mm: over today's 2 um / 0.1% window, under LinuxCNC's
+    # counter-clockwise from the start's angle to the end's (both hand-computable from I J)
+    sweep = (math.atan2(*(e - c)[::-1]) - math.atan2(*(s - c)[::-1])) % (2 * math.pi)
+    pts = _spiral_check(tp, 3, np.array([.7542 * 25.4, .9099 * 25.4, 0.0]), c * 25.4, r0, r1,
+                        sweep, 0.001)
+    np.testing.assert_array_equal(pts[-1], np.array([.8154, .8153, 0.0]) * 25.4)
+
+
+@pytest.mark.parametrize("units, r, dr, ok", [
+    # mm program: 0.0283 mm absolute, or 0.1% of the radius up to 2.83 mm
+    ("G21", 1.0, 0.028, True), ("G21", 1.0, 0.029, False),
+    ("G21", 100.0, 0.099, True), ("G21", 100.0, 0.101, False),
+    ("G21", 5000.0, 2.82, True), ("G21", 5000.0, 2.84, False),  # 0.06%, but over 100 x 0.0283
+    # inch program, compared in inches: 0.00283 in absolute (0.0718 mm)
+    ("G20", 0.5, 0.0028, True), ("G20", 0.5, 0.0029, False),
+])
+def test_centre_arc_radius_tolerance_is_linuxcncs(tmp_path, units, r, dr, ok):
+    """A quarter turn about (0, 0) from radius r to r + dr, in program units."""
+    prog = f"{units} G17 G90\nG0 X{r!r} Y0 Z0\nG3 X0 Y{r + dr!r} I{-r!r} J0 F10\n"
+    if not ok:
+        with pytest.raises(InputError, match=r":3: inconsistent arc.*LinuxCNC accepts"):
+            read(tmp_path, prog)
+        return
+    tp = read(tmp_path, prog, chord_tol_mm=0.001)
+    scale = 25.4 if units == "G20" else 1.0
+    _spiral_check(tp, 3, np.array([r * scale, 0, 0]), np.zeros(2), r * scale, (r + dr) * scale,
+                  math.pi / 2, 0.001)
+
+
+def test_spiral_ending_on_the_start_ray_is_a_full_turn(tmp_path):
+    tp = read(tmp_path, "G0 X10 Y0 Z0\nG2 X10.02 Y0 I-10 J0 F100\n", chord_tol_mm=0.001)
+    _spiral_check(tp, 2, np.array([10.0, 0, 0]), np.zeros(2), 10.0, 10.02, -2 * math.pi, 0.001)
 
 
 def test_huge_arc_is_refused(tmp_path):

@@ -20,9 +20,16 @@ from .common import PointBuilder, iter_lines, parse_float
 __all__ = ["read_gcode"]
 
 MM_PER_INCH = 25.4
-#: start/end radius of an arc may differ by the larger of these (CAM output is rounded)
+#: an R-format arc's radius may fall short of half its chord by the larger of these
 ARC_RADIUS_ABS_TOL_MM = 0.002
 ARC_RADIUS_REL_TOL = 1e-3
+#: LinuxCNC's CENTER_ARC_RADIUS_TOLERANCE_MM / _INCH (rs274ngc_interp.hh), in program units:
+#: an I J K arc's end radius may differ from its start radius by this much (endpoints and
+#: centre rounded to 0.01 mm / 0.001 in), or by up to SPIRAL_RELATIVE_TOLERANCE of the radius
+#: as long as that is at most 100 times this; the arc then runs as a spiral
+CENTER_ARC_RADIUS_TOLERANCE_MM = 2 * 0.01 * math.sqrt(2)
+CENTER_ARC_RADIUS_TOLERANCE_INCH = 2 * 0.001 * math.sqrt(2)
+SPIRAL_RELATIVE_TOLERANCE = 0.001
 #: bound on the points one arc may expand to, so a hostile file cannot exhaust memory
 MAX_ARC_POINTS = 1_000_000
 #: even with a coarse tolerance an arc gets at least one point per quarter turn
@@ -255,10 +262,26 @@ def arc_centre_from_radius(s: np.ndarray, e: np.ndarray, radius: float, cw: bool
     return (s + e) / 2.0 + side * h * right
 
 
+def spiral_radius_ok(r0: float, r1: float, abs_tol: float) -> bool:
+    """LinuxCNC's test (``arc_data_ijk``) for an I J K arc whose radii differ.
+
+    ``r0``, ``r1`` and ``abs_tol`` in the same unit (the program's, as LinuxCNC compares them).
+    Accepted when the difference is within ``abs_tol``, or within
+    :data:`SPIRAL_RELATIVE_TOLERANCE` of the larger radius and within ``100 * abs_tol``.
+    """
+    abs_err = abs(r1 - r0)
+    rel_err = abs_err / max(r0, r1)
+    return not (abs_err > 100.0 * abs_tol or (rel_err > SPIRAL_RELATIVE_TOLERANCE
+                                                and abs_err > abs_tol))
+
+
 def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane: int, cw: bool,
-                  turns: int, chord_tol_mm: float, path: str, line: int
-                  ) -> tuple[np.ndarray, float]:
+                  turns: int, chord_tol_mm: float, path: str, line: int,
+                  inch: bool = False) -> tuple[np.ndarray, float]:
     """Points along a circular (or helical) arc, start excluded, end included exactly.
+
+    When the end radius differs from the start radius (within LinuxCNC's tolerance, see
+    :func:`spiral_radius_ok`), the arc is a spiral: the radius varies linearly with the angle.
 
     Parameters
     ----------
@@ -268,6 +291,7 @@ def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane:
     cw : True for G2.
     turns : LinuxCNC ``P``: number of turns (1 = the shortest arc in the direction).
     chord_tol_mm : largest distance between the arc and its chords.
+    inch : the program is in inches (the radius tolerance is LinuxCNC's inch one).
 
     Returns
     -------
@@ -283,9 +307,13 @@ def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane:
     if not (math.isfinite(r0) and math.isfinite(r1)):
         # e.g. R99...9: the centre overflows, and the chord step below would be zero
         raise InputError(path, line, "arc radius is too large: it overflows")
-    if abs(r1 - r0) > max(ARC_RADIUS_ABS_TOL_MM, ARC_RADIUS_REL_TOL * r0):
-        raise InputError(path, line, f"inconsistent arc: radius {r0:.6g} mm at the start but "
-                         f"{r1:.6g} mm at the end")
+    unit, scale = ("in", MM_PER_INCH) if inch else ("mm", 1.0)
+    tol = CENTER_ARC_RADIUS_TOLERANCE_INCH if inch else CENTER_ARC_RADIUS_TOLERANCE_MM
+    if not spiral_radius_ok(r0 / scale, r1 / scale, tol):
+        raise InputError(path, line, f"inconsistent arc: radius {r0 / scale:.6g} {unit} at the "
+                         f"start but {r1 / scale:.6g} {unit} at the end (LinuxCNC accepts a "
+                         f"difference of {tol:.4g} {unit}, or {SPIRAL_RELATIVE_TOLERANCE:.1%} of "
+                         f"the radius up to {100 * tol:.4g} {unit})")
     a0 = math.atan2(s_rel[1], s_rel[0])
     a1 = math.atan2(e_rel[1], e_rel[0])
     full = float(np.hypot(*(end[[u, v]] - start[[u, v]]))) <= 1e-9 * max(1.0, r0)
@@ -293,10 +321,17 @@ def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane:
         sweep = 2 * math.pi
     else:
         sweep = (a0 - a1) % (2 * math.pi) if cw else (a1 - a0) % (2 * math.pi)
+        if sweep == 0.0:
+            # a spiral whose end lies on the start's ray: one full turn, as for a circle
+            sweep = 2 * math.pi
     sweep += 2 * math.pi * (turns - 1)
     if cw:
         sweep = -sweep
+    # A spiral r = r0 + k * angle bends like a circle of radius (r^2 + 2k^2) / sqrt(r^2 + k^2)
+    # (its curvature times r^2 + k^2, the squared speed); k = 0 gives r for a circle.
     r_max = max(r0, r1)
+    q = abs(r1 - r0) / abs(sweep) / r_max
+    r_max = r_max * (1.0 + 2.0 * q * q) / math.sqrt(1.0 + q * q) if q < 1e100 else math.inf
     step = 4.0 * math.asin(min(1.0, math.sqrt(chord_tol_mm / (2.0 * r_max))))
     step = min(step, MAX_ARC_STEP_RAD)
     # a huge radius or turn count P makes the step 0 or the count inf
@@ -613,7 +648,7 @@ class _Interpreter:
         centre = self.arc_centre(b, start, end, cw)
         turns = self.arc_turns(b)
         pts, length = linearise_arc(start, end, centre, self.plane, cw, turns, self.tol,
-                                    self.path, b.line)
+                                    self.path, b.line, inch=self.inch)
         self.stripped(b, extra=frozenset("P"))
         rot = [self.pos[a] for a in self.rot_names]
         q = np.column_stack([pts, np.broadcast_to(rot, (len(pts), len(rot)))]) if rot else pts
