@@ -166,6 +166,70 @@ def test_malformed_blocks_are_errors_naming_line_and_word(tmp_path, bad, word):
     assert word.lower() in msg.lower()
 
 
+def test_tape_leader_before_the_first_percent_is_skipped(tmp_path):
+    """NX writes an information listing, then '%', then the program named by an O word with
+    letters; the control skips the leader up to the first '%'."""
+    p = write(tmp_path, "Information listing created by\tuser\n"
+                        "Date\tMon Dec 15 10:00:00 2025\n"
+                        "\n"
+                        "%\n"
+                        "OFinal ToolPath\n"
+                        "G21 G90 G17\n"
+                        "G0 X0 Y0 Z5\n"
+                        "G1 Z0 F100\n"
+                        "G1 X10 Y2\n"
+                        "M30\n"
+                        "%\n")
+    tp = read_gcode(p)
+    np.testing.assert_array_equal(tp.P_mm, [[0, 0, 5], [0, 0, 0], [10, 2, 0]])
+    assert tp.line.tolist() == [7, 8, 9]
+    # the name is a statement (as a comment, so any control takes it), not a word or motion
+    assert texts(tp) == ["(OFinal ToolPath)", "G17", "M30"]
+    leader = [w for w in tp.warnings if "leader" in w]
+    assert len(leader) == 1 and leader[0].startswith(f"{p}:1: skipped 2 lines")
+
+
+def test_format_is_sniffed_past_a_tape_leader(tmp_path):
+    from feedopt.io import detect_format
+
+    p = write(tmp_path, "Information listing created by\tuser\n%\nOFinal ToolPath\nG0 X0 Y0 Z0\n",
+              name="t.ptp")
+    assert detect_format(p) == "gcode"
+    q = write(tmp_path, "hello\nworld\n", name="u.ptp")
+    with pytest.raises(InputError, match="cannot tell the format"):
+        detect_format(q)
+
+
+def test_text_before_a_percent_is_the_program_when_nothing_follows(tmp_path):
+    # a closing '%' only (no leader): the text before it is the program, read as today
+    tp = read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 F10\n%\n")
+    assert len(tp) == 2 and not tp.warnings
+    # a program with its end (M30) before a '%' and a note after it is not a leader either
+    tp = read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 F10\nM30\n%\n(note)\n")
+    assert len(tp) == 2 and texts(tp) == ["M30"]
+
+
+def test_without_a_percent_a_leader_is_read_as_program_text(tmp_path):
+    """No '%' line: nothing is skipped, so the listing is an error on its first line, as today."""
+    p = write(tmp_path, "Information listing created by\tuser\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+    with pytest.raises(InputError, match=rf"^{re.escape(str(p))}:1: "):
+        read_gcode(p)
+
+
+def test_program_names(tmp_path):
+    # a program number is an O word, as before; a name (O and letters) heads the program
+    tp = read(tmp_path, "O1234 (BRACKET)\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+    assert texts(tp) == ["O1234 (BRACKET)"] and len(tp) == 2
+    tp = read(tmp_path, "(header)\nN5 OPart (side 1)\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+    assert texts(tp) == ["(header)", "(N5 OPart [side 1])"] and len(tp) == 2
+    # not the first block: O and letters is no name there, but a bad word, as before
+    with pytest.raises(InputError, match=r":2: truncated word 'O'"):
+        read(tmp_path, "G0 X0 Y0 Z0\nOFinal\nG1 X1 F10\n")
+    # Sinumerik orientation keywords are not names
+    with pytest.raises(InputError, match=r":1: "):
+        read(tmp_path, "ORIWKS\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+
+
 def test_not_a_program(tmp_path):
     with pytest.raises(InputError, match="no CL points"):
         read(tmp_path, "(only a comment)\nM30\n")

@@ -105,20 +105,43 @@ def check_axis(v: tuple[float, float, float], path: str, line: int) -> tuple[flo
     return (v[0] / n, v[1] / n, v[2] / n)
 
 
+#: lines of a tape leader (text before the first '%') the format sniffer looks through
+SNIFF_LEADER_LINES = 200
+
+
 def sniff_format(path: Path) -> str:
-    """Tell CSV, APT and G-code apart from the first meaningful lines."""
+    """Tell CSV, APT and G-code apart from the first meaningful lines.
+
+    Text that fits no format but is followed by a ``%`` line within
+    :data:`SNIFF_LEADER_LINES` lines is a tape leader (NX information listing): the G-code
+    after the ``%`` decides.
+    """
+    in_leader = leader_seen = percent = False
+    count = 0
     for _, text in iter_lines(path):
         t = text.strip().upper()
+        if in_leader:
+            count += 1
+            if t.startswith("%"):
+                in_leader, percent = False, True
+            elif count > SNIFF_LEADER_LINES:
+                break
+            continue
         if not t or t.startswith(("$$", "%", "(", ";")):
+            percent = percent or t.startswith("%")
             continue
         if re.match(r"^(PARTNO|GOTO|UNITS?|MULTAX|FEDRAT|RAPID|TLAXIS|CUTTER|LOADTL|LOAD/|"
                     r"SPINDL|COOLNT|FROM|INSERT|PPRINT|MACHIN|CLPRNT|NOPOLY|TRNTYP|CSYS)\b", t):
             return "apt"
         if re.match(r"^[A-Z_ ]*[XYZIJK][A-Z_]*\s*,", t) or re.match(r"^[-+.\d]", t) and "," in t:
             return "csv"
-        if re.match(r"^(N\d+\s*)?[GMTSFXYZ]", t):
+        if re.match(r"^(N\d+\s*)?([GMTSFXYZ]|O\s*\d)", t):
             return "gcode"
-        break
+        if percent and re.match(r"^(N\d+\s*)?O\s*[A-Z]", t):
+            continue  # a program name after the tape mark: the blocks after it decide
+        if percent or leader_seen:
+            break
+        in_leader = leader_seen = True
     raise InputError(str(path), None, "cannot tell the format from the file name or contents; "
                      "use --format csv|apt|gcode")
 

@@ -90,6 +90,10 @@ _PROGRAM_END_M = frozenset({2, 30})
 _WORD = re.compile(r"([A-Za-z])[ \t]*([-+0-9.]*)")
 _NONFINITE = re.compile(r"[ \t]*([-+]?(?:nan|inf(?:inity)?))(?![a-z])", re.IGNORECASE)
 _KEYWORD = re.compile(r"(traori|trafoof)(?![a-z])", re.IGNORECASE)
+#: a program name heading the program: O and a letter (Sinumerik's ORI... and OFFN are
+#: keywords, not names); O with a number is an ordinary O word
+_PROGRAM_NAME = re.compile(r"(?:N\d+[ \t]*)?O[ \t]*(?!RI|FFN)[A-Za-z]", re.IGNORECASE)
+_PROGRAM_END = re.compile(r"(?<![A-Z])M[ \t]*0*(?:2|30)(?![0-9.])", re.IGNORECASE)
 _O_CONTROL = re.compile(r"[ \t]*(?:<|(sub|endsub|call|return|if|elseif|else|endif|do|while|"
                         r"endwhile|repeat|endrepeat|break|continue)(?![a-z]))", re.IGNORECASE)
 
@@ -848,7 +852,8 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
     path_s = str(path)
     it = _Interpreter(path_s, kinematics, tcp, float(chord_tol_mm))
     seen_text = False
-    for n, text in iter_lines(path):
+    named = False  # a program name may only head the program
+    for n, text in _skip_leader(iter_lines(path), path_s, it.warnings):
         stripped = text.strip()
         if stripped.startswith("%"):
             # Tape marks: the first opens the program, a later one ends it.
@@ -862,7 +867,54 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
             it.after_end += 1
             it.statement(n, stripped)
             continue
+        if not named and _PROGRAM_NAME.match(stripped):
+            # "OFinal ToolPath" (NX): the program's name, not a word. Kept as a comment, which
+            # every control (and feedopt, reading its own output) takes anywhere in a program.
+            it.statement(n, "(" + stripped.replace("(", "[").replace(")", "]") + ")")
+            named = True
+            continue
         block = _parse_block(text, path_s, n)
         if block is not None:
+            named = named or any(kind == "w" for kind, _ in block.items)
             it.block(block)
     return it.toolpath()
+
+
+def _skip_leader(lines, path: str, warnings: list[str]):
+    """Yield the program's lines without a tape leader: text before the first ``%`` line.
+
+    Punched tape and DNC files may start with a leader the control skips up to the first ``%``
+    (Fanuc, Haas; NX writes an information listing there). Text before the first ``%`` is a
+    leader only when program text follows that ``%`` and the text has no program end (M2,
+    M30); otherwise the ``%`` is the program's end mark and the text before it the program. A
+    file without ``%`` is yielded unchanged.
+    """
+    pending: list[tuple[int, str]] = []
+    lines = iter(lines)
+    for n, text in lines:
+        if not text.strip().startswith("%"):
+            pending.append((n, text))
+            continue
+        leader = [m for m, t in pending if t.strip()]
+        if any(_PROGRAM_END.search(re.sub(r"\([^)]*\)|;.*", "", t)) for _, t in pending):
+            leader = []  # a program with its end (M2/M30) before the '%': no leader
+        after: list[tuple[int, str]] = []
+        if leader:
+            for m, t in lines:
+                after.append((m, t))
+                if t.strip() and not t.strip().startswith("%"):
+                    break
+            else:
+                leader = []  # nothing after the '%': it ends the program
+        if leader:
+            warnings.append(f"{path}:{leader[0]}: skipped {len(leader)} line"
+                            f"{'s' if len(leader) > 1 else ''} of text before the first '%' "
+                            f"(lines {leader[0]}-{leader[-1]}): a tape leader, not part of the "
+                            "program")
+        else:
+            yield from pending
+        yield n, text
+        yield from after
+        yield from lines
+        return
+    yield from pending
