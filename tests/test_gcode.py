@@ -782,3 +782,124 @@ def test_linuxcnc_boat(shared_data):
     # The README's tooltip ranges (Z -8.35..10.82) hold in the part frame.
     assert tp.P_mm[:, 2].min() == pytest.approx(-8.35)
     assert tp.P_mm[:, 2].max() == pytest.approx(10.818)
+
+
+# -- words no code uses, --ignore-word ---------------------------------------------------------
+
+def test_unused_word_on_a_motion_block_is_refused_with_file_line_and_word(tmp_path):
+    """G1 modal, then a block with a Q word no code uses: LinuxCNC refuses it; so does feedopt
+    (today it passed, and a block 'Q2.5' appeared in the output)."""
+    p = write(tmp_path, "G21 G90 G94\nG0 X0 Y0 Z0 A0 C0\nG1 X1 F100\n"
+                        "N120 Y19.9042 Z2.9903 C37.5388 Q2.5\nM30\n")
+    with pytest.raises(InputError) as exc:
+        read_gcode(p, kinematics=AC)
+    msg = str(exc.value)
+    assert msg.startswith(f"{p}:4: word Q2.5 is used by no code") and "--ignore-word Q" in msg
+    assert "\n" not in msg
+
+
+def test_ignore_word_drops_unused_words_with_one_warning(tmp_path):
+    prog = ("G21 G90 G94\nG0 X0 Y0 Z0 A0 C0\nG1 X1 F100\nN120 Y19.9042 Z2.9903 C37.5388 Q2.5\n"
+            "G1 X2 Q1 E0.3\nG0 Z5 E1\nG83 X3 Y3 Z-5 R1 Q2 F50\nG80\nM30\n")
+    p = write(tmp_path, prog)
+    tp = read_gcode(p, kinematics=AC, ignore_words=["Q", "e"])
+    # the same program without the unused words reads to the same toolpath
+    clean = write(tmp_path, prog.replace(" Q2.5", "").replace(" Q1", "").replace(" E0.3", "")
+                  .replace(" E1", ""), name="clean.ngc")
+    ref = read_gcode(clean, kinematics=AC)
+    np.testing.assert_array_equal(tp.P_mm, ref.P_mm)
+    np.testing.assert_array_equal(tp.axes, ref.axes)
+    assert texts(tp) == texts(ref)
+    assert not any(t.startswith("Q") for t in texts(tp))
+    assert any("G83 X3 Y3 Z-5 R1 Q2 F50" in t for t in texts(tp))  # the cycle's Q is kept
+    got = [w for w in tp.warnings if "--ignore-word" in w]
+    assert got == [f"{p}:4: dropped 2 Q words that no code uses (--ignore-word Q)",
+                   f"{p}:5: dropped 2 E words that no code uses (--ignore-word E)"]
+
+
+@pytest.mark.parametrize("block", [
+    "G4 P0.5", "G10 L2 P1 X0 Y0 Z0", "G64 P0.01 Q0.005", "G54.1 P3", "G05.1 Q1", "G5 P10000",
+    "G81 X1 Y1 Z-2 R1 L2 F50", "G82 X1 Y1 Z-2 R1 P0.2 F50", "G83 X1 Y1 Z-2 R1 Q0.5 F50",
+    "G73 X1 Y1 Z-2 R1 Q0.5 K2 F50", "G43 H1 Z5", "G43.4 H2", "G41 D1 X1 Y1", "T1 M6 D1",
+    "D2", "M66 P0 L3 Q5", "M62 P1", "M101 P1 Q2", "G3 X1 Y1 I0.5 J0.5 P2 F50", "G96 S200 D3000",
+    "M3 S1000",
+])
+def test_words_used_by_their_codes_still_pass(tmp_path, block):
+    tp = read(tmp_path, f"G21 G90 G94\nG0 X0 Y0 Z0\n{block}\nG80\nG0 X5 Y5 Z5\nG1 X6 F100\n")
+    assert len(tp) >= 2 and not [w for w in tp.warnings if "--ignore-word" in w]
+
+
+@pytest.mark.parametrize("block, word", [
+    ("G1 X2 P3 F100", "P3"), ("G0 X2 L1", "L1"), ("G1 X2 H1 F100", "H1"),
+    ("G1 X2 D1 F100", "D1"), ("G49 H1", "H1"), ("Q5", "Q5"), ("G4 Q1", "Q1"),
+])
+def test_unused_words_are_refused(tmp_path, block, word):
+    with pytest.raises(InputError, match=rf":3: word {word} is used by no code"):
+        read(tmp_path, f"G21 G90 G94\nG0 X0 Y0 Z0\n{block}\nG1 X6 F100\n")
+
+
+def test_unknown_letter_error_names_the_escape_hatch(tmp_path):
+    with pytest.raises(InputError, match=r":2: unknown word 'E5'.*--ignore-word E"):
+        read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 E5 F100\n")
+
+
+@pytest.mark.parametrize("letter", ["X", "G", "N", "F", "I", "R", "QQ", "1", ""])
+def test_ignore_word_refuses_letters_motion_needs(tmp_path, letter):
+    with pytest.raises(FeedoptError, match="--ignore-word"):
+        read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 F100\n", ignore_words=[letter])
+
+
+def test_subprogram_call_m97_is_refused(tmp_path):
+    with pytest.raises(InputError, match=":2: subprogram call M97"):
+        read(tmp_path, "G0 X0 Y0 Z0\nM97 P1000\n")
+
+
+# -- XY-only programs --------------------------------------------------------------------------
+
+SHEETCAM_LIKE = """
+    G21 G90
+    G0 X0 Y0
+    M3
+    G1 X10 Y0 F1500
+    G3 X20 Y0 I5 J0
+    G1 X20 Y-5
+    M5
+    M30
+    """
+
+
+@pytest.mark.parametrize("kin", [None, Kinematics("xyz"), Kinematics("xy")])
+def test_xy_only_program_runs_at_z0_with_a_warning(tmp_path, kin):
+    tp = read(tmp_path, SHEETCAM_LIKE, kinematics=kin)
+    assert (tp.P_mm[:, 2] == 0).all()
+    np.testing.assert_array_equal(tp.P_mm[0], [0, 0, 0])
+    np.testing.assert_array_equal(tp.P_mm[-1], [20, -5, 0])
+    assert tp.move[0] == RAPID and (tp.move[1:] == FEED).all()
+    # the half circle is there, radius 5 about (15, 0)
+    arc = tp.P_mm[tp.line == 5]
+    np.testing.assert_allclose(np.linalg.norm(arc[:, :2] - [15, 0], axis=1), 5, atol=1e-9)
+    w = [w for w in tp.warnings if "never programs Z" in w]
+    assert len(w) == 1 and ":2: " in w[0] and "Z is taken as 0 mm" in w[0]
+
+
+def test_xy_only_program_takes_z_from_start(tmp_path):
+    tp = read(tmp_path, SHEETCAM_LIKE, kinematics=Kinematics("xyz"), start_z_mm=-1.5)
+    assert (tp.P_mm[:, 2] == -1.5).all()
+    assert any("Z is taken as -1.5 mm (from --start)" in w for w in tp.warnings)
+
+
+def test_xy_only_program_on_a_five_axis_machine_is_refused(tmp_path):
+    for start in (None, 2.0):
+        with pytest.raises(InputError, match=r":4: feed move from an unknown position \(Z.*"
+                                             r"never programs Z"):
+            read(tmp_path, SHEETCAM_LIKE, kinematics=AC, start_z_mm=start)
+
+
+def test_a_program_with_z_anywhere_is_not_xy_only(tmp_path):
+    # Z comes later (after a feed move): the feed move from an unknown Z stays an error
+    with pytest.raises(InputError, match=r":2: feed move from an unknown position \(Z"):
+        read(tmp_path, "G0 X0 Y0\nG1 X1 F100\nG0 Z5\n", start_z_mm=0.0)
+    # ... and a rapid before Z is known stays a statement; no warning
+    tp = read(tmp_path, "G0 X0 Y0 (Z in a comment does not count)\nG0 Z5\nG1 X1 F100\n")
+    assert texts(tp)[0].startswith("G0 X0 Y0") and len(tp) == 2
+    assert not any("never programs Z" in w for w in tp.warnings)

@@ -26,7 +26,8 @@ def detect_format(path: str | Path) -> str:
 
 
 def read_toolpath(path: str | Path, fmt: str | None = None, kinematics=None,
-                  tcp: bool | None = None) -> Toolpath:
+                  tcp: bool | None = None, start_z_mm: float | None = None,
+                  ignore_words=()) -> Toolpath:
     """Read a toolpath file.
 
     Parameters
@@ -36,7 +37,13 @@ def read_toolpath(path: str | Path, fmt: str | None = None, kinematics=None,
     kinematics : machine kinematics (needed for G-code with rotary words).
     tcp : force (True) or forbid (False) tool-centre-point interpretation of G-code;
         None detects it from the program (G43.4, G43.5, G234, TRAORI, M428).
+    start_z_mm : G-code that never programs Z, on an xy/xyz machine: its Z [mm] (default 0).
+    ignore_words : G-code address letters whose unknown or unused words are dropped with a
+        warning instead of refused (``--ignore-word``).
     """
+    from .gcode import check_ignore_words
+
+    check_ignore_words(ignore_words)
     fmt = fmt or detect_format(path)
     if fmt == "csv":
         from .csv import read_csv
@@ -49,5 +56,6 @@ def read_toolpath(path: str | Path, fmt: str | None = None, kinematics=None,
     if fmt == "gcode":
         from .gcode import read_gcode
 
-        return read_gcode(path, kinematics=kinematics, tcp=tcp)
+        return read_gcode(path, kinematics=kinematics, tcp=tcp, start_z_mm=start_z_mm,
+                          ignore_words=ignore_words)
     raise InputError(str(path), None, f"unknown toolpath format {fmt!r} (use csv, apt or gcode)")

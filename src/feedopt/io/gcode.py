@@ -37,6 +37,19 @@ MAX_ARC_STEP_RAD = math.pi / 2
 
 #: address letters feedopt understands (others, e.g. E, U, V, W, are errors)
 ALLOWED_LETTERS = frozenset("NGMTSFXYZABCIJKRHDPQLO")
+#: letters ``ignore_words`` may not name: they number, select or shape the motion itself
+NEVER_IGNORED = frozenset("NGMOFSTXYZABCIJKR")
+#: words that only mean something to some codes, and the codes (LinuxCNC's, Fanuc's) they
+#: belong to; on a block with none of them the control refuses the word (LinuxCNC: "Q word
+#: with no G code that uses it")
+_WORD_USERS = {
+    "P": "G2/G3 turns, G4, G5/G8 look-ahead, G10, G54.1, G64, canned cycles, M50-M53, M62-M66, "
+         "M99 and M100-M199",
+    "Q": "G5.1 look-ahead, G64, canned cycles, M66-M68 and M100-M199",
+    "L": "G10, canned cycles and M66",
+    "H": "tool length offsets G43, G43.4, G43.5, G234, and G10",
+    "D": "cutter radius compensation G41/G42, G96, a T word, and blocks without motion",
+}
 _LINEAR = ("X", "Y", "Z")
 _CENTRE_LETTER = {"X": "I", "Y": "J", "Z": "K"}
 #: words that describe motion or how to read it; the reader resolves them into absolute mm and
@@ -112,12 +125,15 @@ class _Block:
     words: dict[str, float] = field(default_factory=dict)
     keywords: list[str] = field(default_factory=list)
     delete: bool = False
+    #: words dropped at reading because ``ignore_words`` named their unknown letter
+    ignored: list[str] = field(default_factory=list)
 
     def has(self, letters) -> bool:
         return any(a in self.words for a in letters)
 
 
-def _scan(text: str, path: str, n: int) -> tuple[list[tuple[str, str]], bool]:
+def _scan(text: str, path: str, n: int, ignore: frozenset = frozenset()
+          ) -> tuple[list[tuple[str, str]], bool]:
     """Split a block into ``("w", "X-1.5")``, ``("k", "TRAORI")`` and ``("c", "(note)")`` items."""
     items: list[tuple[str, str]] = []
     i, end = 0, len(text)
@@ -142,13 +158,14 @@ def _scan(text: str, path: str, n: int) -> tuple[list[tuple[str, str]], bool]:
                 items.append(("c", text[i:].rstrip()))
             break
         elif ch.isascii() and ch.isalpha():
-            i = _scan_word(text, i, items, path, n)
+            i = _scan_word(text, i, items, path, n, ignore)
         else:
             raise InputError(path, n, _bad_char_message(text, i))
     return items, delete
 
 
-def _scan_word(text: str, i: int, items: list, path: str, n: int) -> int:
+def _scan_word(text: str, i: int, items: list, path: str, n: int,
+               ignore: frozenset = frozenset()) -> int:
     """Append the word starting at ``text[i]`` (a letter) to ``items``; return where it ends."""
     m = _KEYWORD.match(text, i)
     if m:
@@ -159,8 +176,12 @@ def _scan_word(text: str, i: int, items: list, path: str, n: int) -> int:
     stop = m.end()
     if letter not in ALLOWED_LETTERS:
         shown = text[i:stop].replace(" ", "").replace("\t", "") or letter
+        if letter in ignore:
+            items.append(("x", shown))
+            return stop
         raise InputError(path, n, f"unknown word {shown!r}: feedopt reads the addresses "
-                         f"{' '.join(sorted(ALLOWED_LETTERS))}")
+                         f"{' '.join(sorted(ALLOWED_LETTERS))} (--ignore-word {letter} drops "
+                         f"{letter} words)")
     if letter == "O" and _O_CONTROL.match(text, stop):
         raise InputError(path, n, f"O-word subroutines and control flow ({text.strip()!r}) are "
                          "not supported; post the program without subroutines")
@@ -203,18 +224,27 @@ def _g_name(key: int) -> str:
     return f"G{key // 10}" + (f".{key % 10}" if key % 10 else "")
 
 
-def _parse_block(text: str, path: str, n: int) -> _Block | None:
+def _parse_block(text: str, path: str, n: int, ignore: frozenset = frozenset()) -> _Block | None:
     """Tokenise and type one block; None for a block with nothing in it."""
-    items, delete = _scan(text, path, n)
+    items, delete = _scan(text, path, n, ignore)
+    ignored = [tok for kind, tok in items if kind == "x"]
+    if ignored:
+        items = [it for it in items if it[0] != "x"]
     if not items:
         return None
-    b = _Block(line=n, raw=text.strip(), items=items, delete=delete)
+    b = _Block(line=n, raw=_raw(items, delete) if ignored else text.strip(), items=items,
+               delete=delete, ignored=ignored)
     for kind, tok in items:
         if kind == "k":
             b.keywords.append(tok)
         elif kind == "w":
             _type_word(b, tok[0], tok[1:], path, n)
     return b
+
+
+def _raw(items: list[tuple[str, str]], delete: bool) -> str:
+    """The block's text rebuilt from its items (after words were dropped from it)."""
+    return ("/" if delete else "") + " ".join(tok for _, tok in items)
 
 
 def _type_word(b: _Block, letter: str, value: str, path: str, n: int) -> None:
@@ -363,8 +393,15 @@ class _Interpreter:
     """Modal state of the control and the points and statements read so far."""
 
     def __init__(self, path: str, kinematics: Kinematics | None, tcp: bool | None,
-                 chord_tol_mm: float):
+                 chord_tol_mm: float, ignore: frozenset = frozenset(),
+                 start_z_mm: float | None = None):
         self.path = path
+        self.ignore = ignore
+        self.start_z = start_z_mm
+        #: None until the first motion block with Z unknown; then whether Z is in the program
+        self.xy_only: bool | None = None
+        #: letter -> [words dropped, first line] for the warning
+        self.dropped: dict[str, list[int]] = {}
         self.kin = kinematics
         self.tcp_override = tcp
         self.tol = chord_tol_mm
@@ -453,20 +490,33 @@ class _Interpreter:
 
     # -- per block -------------------------------------------------------------------------
     def block(self, b: _Block) -> None:
+        for tok in b.ignored:
+            self.drop(tok[0], b.line)
         self.check_words(b)
         self.apply_modes(b)
         self.apply_feed(b)
         nonmodal = [g for g in b.g if _G_GROUP[g] == "nonmodal"]
         axes = b.has(self.names)
+        if axes and self.xy_only is None and self.pos["Z"] is None and not nonmodal:
+            self.start_xy_only(b.line)
         if b.delete and axes and not self.delete_warned:
             self.delete_warned = True
             self.warnings.append(f"{self.path}:{b.line}: block delete '/' on a motion block: "
                                  "read as executed (block-delete switch off)")
         if nonmodal:
-            self.nonmodal(b, nonmodal[0])
+            kind = "nonmodal"
         elif self.motion in _CYCLES and (axes or "R" in b.words or any(g in _CYCLES for g in b.g)):
-            self.cycle(b)
+            kind = "cycle"
         elif self.motion in (20, 30) and (axes or b.has("IJKR")):
+            kind = "arc"
+        else:
+            kind = "linear" if axes else "other"
+        self.check_users(b, kind)
+        if kind == "nonmodal":
+            self.nonmodal(b, nonmodal[0])
+        elif kind == "cycle":
+            self.cycle(b)
+        elif kind == "arc":
             self.arc(b)
         elif axes:
             if self.motion is None:
@@ -479,6 +529,61 @@ class _Interpreter:
             self.stripped(b)
         if any(m in _PROGRAM_END_M for m in b.m):
             self.ended = b.line
+
+    def start_xy_only(self, line: int) -> None:
+        """At the first motion with Z unknown: a program that never programs Z (a SheetCAM
+        plasma profile) runs at Z = ``start_z`` (0) on an xy/xyz machine, with a warning."""
+        self.xy_only = not _programs_z(self.path)
+        if not self.xy_only:
+            return
+        if self.kin is not None and self.kin.five_axis:
+            return  # Z sets where the rotaries swing the part: no guessing it
+        z = 0.0 if self.start_z is None else self.start_z
+        self.pos["Z"] = z
+        how = "from --start" if self.start_z is not None else "set it with --start Z=..."
+        self.warnings.append(f"{self.path}:{line}: the program never programs Z (an XY-only "
+                             f"program): Z is taken as {z:g} mm ({how})")
+
+    def xy_only_hint(self) -> str:
+        if self.xy_only and self.pos["Z"] is None and self.kin is not None and self.kin.five_axis:
+            return (f" (the program never programs Z; feedopt assumes a Z, from --start Z=..., "
+                    f"only on xy/xyz machines, not on this {self.kin.kind} one)")
+        return ""
+
+    def drop(self, letter: str, line: int) -> None:
+        count = self.dropped.setdefault(letter, [0, line])
+        count[0] += 1
+
+    def check_users(self, b: _Block, kind: str) -> None:
+        """Refuse (or, when ``ignore`` names the letter, drop) a P Q L H D word that no code of
+        the block uses, as LinuxCNC does ("Q word with no G code that uses it")."""
+        if not b.has(_WORD_USERS):
+            return
+        gs = set(b.g)
+        ms = [int(m) for m in b.m if m == int(m)]
+        user_m = any(100 <= m <= 199 for m in ms)
+        used = {
+            "P": kind in ("arc", "cycle") or bool(gs & {40, 50, 80, 100, 541, 640}) or user_m
+                 or any(50 <= m <= 53 or 62 <= m <= 66 or m == 99 for m in ms),
+            "Q": kind == "cycle" or bool(gs & {51, 640}) or user_m
+                 or any(66 <= m <= 68 for m in ms),
+            "L": kind == "cycle" or 100 in gs or 66 in ms,
+            "H": 100 in gs or any(_G_GROUP[g] == "length" and g != 490 for g in gs),
+            "D": kind == "other" or "T" in b.words or bool(gs & {410, 411, 420, 421, 960}),
+        }
+        for letter, ok in used.items():
+            if ok or letter not in b.words:
+                continue
+            tok = next(t for k, t in b.items if k == "w" and t[0] == letter)
+            if letter not in self.ignore:
+                raise self.error(b.line, f"word {tok} is used by no code in the block ({letter} "
+                                 f"words belong to {_WORD_USERS[letter]}); the control would "
+                                 f"refuse it. Remove it, or pass --ignore-word {letter} to drop "
+                                 "such words")
+            self.drop(letter, b.line)
+            del b.words[letter]
+            b.items = [it for it in b.items if not (it[0] == "w" and it[1][0] == letter)]
+            b.raw = _raw(b.items, b.delete)
 
     def check_words(self, b: _Block) -> None:
         for a in "ABC":
@@ -502,9 +607,10 @@ class _Interpreter:
         if spline and b.has(_LINEAR + self.rot_names + ("I", "J", "K")):
             # Fanuc's G5/G5.1 (look-ahead modes) take no axis words; LinuxCNC's are splines.
             raise self.error(b.line, f"{_g_name(spline[0])} spline motion is not supported")
-        if 98 in b.m:
-            raise self.error(b.line, "subprogram call M98 is not supported; post the program "
-                             "without subprograms")
+        for m in (97, 98):
+            if m in b.m:
+                raise self.error(b.line, f"subprogram call M{m} is not supported; post the "
+                                 "program without subprograms")
         if "O" in b.words and any(k == "w" and t[0] != "O" and t[0] != "N" for k, t in b.items):
             raise self.error(b.line, "O word (program number) must stand alone in its block")
 
@@ -625,7 +731,8 @@ class _Interpreter:
             raise self.error(b.line, "R word without an arc (G2/G3) or canned cycle")
         if feed_move and not self.known():
             raise self.error(b.line, f"feed move from an unknown position ({self.unknown_axes()} "
-                             "not programmed yet); program a G0 positioning move first")
+                             "not programmed yet); program a G0 positioning move first"
+                             + self.xy_only_hint())
         feed, inv = self.feed_of(b) if feed_move else (math.nan, math.nan)
         if feed_move:
             self.resume(b)
@@ -643,7 +750,8 @@ class _Interpreter:
             raise self.error(b.line, "rotary words on an arc (G2/G3) block are not supported")
         if not self.known():
             raise self.error(b.line, f"arc from an unknown position ({self.unknown_axes()} not "
-                             "programmed yet); program a G0 positioning move first")
+                             "programmed yet); program a G0 positioning move first"
+                             + self.xy_only_hint())
         feed, inv = self.feed_of(b)
         self.resume(b)
         start = np.array([self.pos[a] for a in _LINEAR])
@@ -784,6 +892,10 @@ class _Interpreter:
         tp = builder.build(has_orientation=bool(self.kin and self.kin.five_axis),
                            axis_names=self.names, tcp=any(self.tcpflag),
                            units=self.first_units or "mm")
+        for letter, (count, first) in sorted(self.dropped.items(), key=lambda i: i[1][1]):
+            self.warnings.append(f"{self.path}:{first}: dropped {count} {letter} word"
+                                 f"{'s' if count > 1 else ''} that no code uses "
+                                 f"(--ignore-word {letter})")
         if self.after_end:
             self.warnings.append(f"{self.path}:{self.ended}: {self.after_end} line"
                                  f"{'s' if self.after_end > 1 else ''} after the program end "
@@ -819,8 +931,39 @@ def _fmt(v: float) -> str:
     return f"{v:g}"
 
 
+def _programs_z(path: str) -> bool:
+    """Whether the program has a Z word anywhere (comments and a tape leader aside)."""
+    seen_text = False
+    for _, text in _skip_leader(iter_lines(path), path, []):
+        t = text.strip()
+        if t.startswith("%"):
+            if seen_text:
+                break
+            continue
+        seen_text = seen_text or bool(t)
+        if "Z" in re.sub(r"\([^)]*\)|;.*", "", t).upper():
+            return True
+    return False
+
+
+def check_ignore_words(letters) -> frozenset:
+    """Validate ``--ignore-word`` letters: single letters whose words motion does not need."""
+    out = set()
+    for w in letters or ():
+        v = str(w).strip().upper()
+        if len(v) != 1 or not ("A" <= v <= "Z"):
+            raise FeedoptError(f"--ignore-word {w!r}: give one address letter, e.g. "
+                               "--ignore-word Q")
+        if v in NEVER_IGNORED:
+            raise FeedoptError(f"--ignore-word {v}: {v} words number, select or shape the "
+                               "motion and cannot be ignored; fix the program instead")
+        out.add(v)
+    return frozenset(out)
+
+
 def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool | None = None,
-               chord_tol_mm: float = 0.001) -> Toolpath:
+               chord_tol_mm: float = 0.001, start_z_mm: float | None = None,
+               ignore_words=()) -> Toolpath:
     """Read an ISO/Fanuc/LinuxCNC G-code program.
 
     Parameters
@@ -835,6 +978,13 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
         until M429.
     chord_tol_mm : float
         Largest distance between an arc (G2/G3) and the chords it is replaced by [mm].
+    start_z_mm : float, optional
+        Z [mm] of a program that never programs Z (an XY-only profile), on an xy/xyz machine
+        (or without kinematics); default 0. Five-axis machines refuse such programs.
+    ignore_words : iterable of str
+        Address letters (not N G M O F S T X Y Z A B C I J K R) whose words are dropped, with a
+        warning, where they would be refused: unknown letters (E, U, ...), and P Q L H D words
+        no code of their block uses.
 
     Returns
     -------
@@ -849,8 +999,13 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
     if not (isinstance(chord_tol_mm, (int, float)) and math.isfinite(chord_tol_mm)
             and chord_tol_mm > 0):
         raise FeedoptError(f"chord tolerance must be a positive number of mm, not {chord_tol_mm!r}")
+    if start_z_mm is not None and not (isinstance(start_z_mm, (int, float))
+                                       and math.isfinite(start_z_mm)):
+        raise FeedoptError(f"--start Z must be a finite number of mm, not {start_z_mm!r}")
+    ignore = check_ignore_words(ignore_words)
     path_s = str(path)
-    it = _Interpreter(path_s, kinematics, tcp, float(chord_tol_mm))
+    it = _Interpreter(path_s, kinematics, tcp, float(chord_tol_mm), ignore,
+                      None if start_z_mm is None else float(start_z_mm))
     seen_text = False
     named = False  # a program name may only head the program
     for n, text in _skip_leader(iter_lines(path), path_s, it.warnings):
@@ -873,7 +1028,7 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
             it.statement(n, "(" + stripped.replace("(", "[").replace(")", "]") + ")")
             named = True
             continue
-        block = _parse_block(text, path_s, n)
+        block = _parse_block(text, path_s, n, ignore)
         if block is not None:
             named = named or any(kind == "w" for kind, _ in block.items)
             it.block(block)
