@@ -1,5 +1,6 @@
 """The command line: help with examples, outputs, JSON on stdout, exit codes, no partial output."""
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -194,3 +195,49 @@ def test_python_dash_m_feedopt():
 
     p = subprocess.run([sys.executable, "-m", "feedopt", "--version"], capture_output=True, text=True)
     assert p.returncode == 0 and "feedopt" in p.stdout
+
+
+# ---------------------------------------------------------------- reader options
+
+XY_ONLY = ("G21 G90\nG0 X0 Y0\nM3\nG1 X20 Y0 F3000\nG3 X30 Y10 I0 J10\nG1 X30 Y30\n"
+           "G1 X0 Y30 Q2.5\nG1 X0 Y0\nM5\nM30\n")
+
+
+def test_reader_options_on_every_command_that_reads_a_toolpath(tmp_path):
+    prog = tmp_path / "plasma.ngc"
+    prog.write_text(XY_ONLY)
+    # the unused Q word is refused: one line, file:line:word, exit 1, nothing written
+    r = invoke("run", prog, "-m", XY, "-o", tmp_path / "o1", "-q")
+    assert r.exit_code == 1 and not (tmp_path / "o1").exists()
+    assert r.output.strip().splitlines() == [r.output.strip()]
+    assert f"{prog}:7: word Q2.5 is used by no code" in r.output and "Traceback" not in r.output
+    # --ignore-word Q drops it; the XY-only program runs at --start Z (warned)
+    r = invoke("run", prog, "-m", XY, "-o", tmp_path / "o2", "--no-verify",
+               "--ignore-word", "q", "--start", "Z=-1.5")
+    assert r.exit_code == 0, r.output
+    assert "dropped 1 Q word" in r.output and "Z is taken as -1.5 mm (from --start)" in r.output
+    nc = (tmp_path / "o2" / "plasma.nc").read_text()
+    assert not [ln for ln in nc.splitlines() if "Q" in re.sub(r"\([^)]*\)", "", ln)]
+    summary = json.loads((tmp_path / "o2" / "plasma.summary.json").read_text())
+    assert summary["options"]["ignore_words"] == ["Q"] and summary["options"]["start_z_mm"] == -1.5
+    r = invoke("inspect", prog, "-m", XY, "--ignore-word", "Q", "--json")
+    assert r.exit_code == 0, r.output
+    assert "Z is taken as 0 mm" in r.output
+    r = invoke("compare", prog, "-m", XY, "--ignore-word", "Q", "--json", "-q")
+    assert r.exit_code == 0, r.output
+    tree = tmp_path / "tree"
+    tree.mkdir()
+    (tree / "plasma.ngc").write_text(XY_ONLY)
+    r = invoke("batch", tree, "-m", XY, "-o", tmp_path / "ob", "--ignore-word", "Q",
+               "--start", "Z=0", "--no-verify", "-q")
+    assert r.exit_code == 0, r.output
+    r = invoke("batch", tree, "-m", XY, "-o", tmp_path / "ob2", "--no-verify", "-q")
+    assert r.exit_code == 1
+
+
+@pytest.mark.parametrize("args", [["--start", "X=1"], ["--start", "Z=abc"], ["--start", "Z"],
+                                  ["--start", "Z=inf"], ["--ignore-word", "X"],
+                                  ["--ignore-word", "QQ"]])
+def test_reader_option_usage_errors(tmp_path, args):
+    r = invoke("inspect", SAMPLES / "planar_corners.ngc", "-m", XY, *args)
+    assert r.exit_code == 2 and "Traceback" not in r.output

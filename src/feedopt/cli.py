@@ -21,8 +21,45 @@ def _machine_option(f):
                         envvar="FEEDOPT_MACHINE", show_envvar=True, help="Machine file (YAML).")(f)
 
 
+def _parse_start(ctx, param, value):
+    if value is None:
+        return None
+    name, sep, num = value.partition("=")
+    if not sep or name.strip().upper() != "Z":
+        raise click.BadParameter(f"{value!r}: give Z=<mm>, e.g. --start Z=0 (only Z can be set)")
+    try:
+        z = float(num)
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: {num.strip()!r} is not a number of mm") from None
+    if not abs(z) < float("inf"):
+        raise click.BadParameter(f"{value!r}: Z must be a finite number of mm")
+    return z
+
+
+def _parse_ignore_words(ctx, param, value):
+    from .io.gcode import check_ignore_words
+
+    try:
+        return tuple(sorted(check_ignore_words(value)))
+    except FeedoptError as exc:
+        raise click.BadParameter(str(exc).replace("--ignore-word ", "", 1)) from None
+
+
+def _reader_options(f):
+    """--start and --ignore-word: how the readers treat what a program leaves out or adds."""
+    f = click.option("--ignore-word", "ignore_words", multiple=True, metavar="LETTER",
+                     callback=_parse_ignore_words,
+                     help="G-code: drop words of this address letter, with a warning, where they "
+                          "would be refused (unknown letters; P Q L H D no code uses). Repeatable.")(f)
+    return click.option("--start", "start_z_mm", default=None, metavar="Z=MM", callback=_parse_start,
+                        help="G-code that never programs Z (XY-only), on an xy/xyz machine: run it "
+                             "at this Z [mm] (default Z=0).")(f)
+
+
 def _input_options(f):
-    """INPUT, -m/--machine, --format and --tcp: the same on every command that reads a toolpath."""
+    """INPUT, -m/--machine, --format, --tcp, --start and --ignore-word: the same on every command
+    that reads a toolpath."""
+    f = _reader_options(f)
     f = click.option("--tcp/--no-tcp", default=None,
                      help="G-code input: X Y Z are the tooltip (TCP) or machine axes (default: detect "
                           "G43.4/G43.5/G234/TRAORI/M428).")(f)
@@ -250,7 +287,7 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, as_json, quiet):
 @_input_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No warnings.")
-def inspect(input_path, machine_path, fmt, tcp, as_json, quiet):
+def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_json, quiet):
     """Print path and machine facts: length, points, curvature, axis ranges, servo data.
 
     \b
@@ -260,7 +297,8 @@ def inspect(input_path, machine_path, fmt, tcp, as_json, quiet):
     from .pipeline import inspect_report, load
 
     try:
-        tp, machine = load(input_path, machine_path, fmt=fmt, tcp=tcp)
+        tp, machine = load(input_path, machine_path, fmt=fmt, tcp=tcp, start_z_mm=start_z_mm,
+                           ignore_words=ignore_words)
         rep = inspect_report(tp, machine)
     except FeedoptError as exc:
         _fail(exc)
@@ -306,7 +344,8 @@ def inspect(input_path, machine_path, fmt, tcp, as_json, quiet):
               help="Analytic contour model of the optimised case (as for run).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def compare(input_path, machine_path, fmt, tcp, png, tracking_model, contour_model, as_json, quiet):
+def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, tracking_model,
+            contour_model, as_json, quiet):
     """Compare uniform fast, uniform slow and optimised feeds on the servo simulation.
 
     Uniform fast runs at the programmed feed (or the tangential limit), uniform slow at the
@@ -324,7 +363,9 @@ def compare(input_path, machine_path, fmt, tcp, png, tracking_model, contour_mod
 
     try:
         res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp, tracking_model=tracking_model,
-                                                                   contour_model=contour_model))
+                                                                   contour_model=contour_model,
+                                                                   start_z_mm=start_z_mm,
+                                                                   ignore_words=ignore_words))
     except FeedoptError as exc:
         _fail(exc)
     plotted = plot(res, Path(png)) if png else None
@@ -373,6 +414,7 @@ def compare(input_path, machine_path, fmt, tcp, png, tracking_model, contour_mod
               help="Input format of every file (default: from each file's name or contents).")
 @click.option("--tcp/--no-tcp", default=None,
               help="G-code input: X Y Z are the tooltip (TCP) or machine axes (default: detect).")
+@_reader_options
 @_run_options
 @click.option("--json", "as_json", is_flag=True, help="Print the batch summary as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")

@@ -44,10 +44,12 @@ class Segment:
 
 
 def load(input_path: str | Path, machine_path: str | Path, fmt: str | None = None,
-         tcp: bool | None = None) -> tuple[Toolpath, Machine]:
+         tcp: bool | None = None, start_z_mm: float | None = None,
+         ignore_words=()) -> tuple[Toolpath, Machine]:
     """Read the machine file, then the toolpath through that machine's kinematics."""
     machine = load_machine(machine_path)
-    tp = read_toolpath(input_path, fmt=fmt, kinematics=machine.kinematics, tcp=tcp)
+    tp = read_toolpath(input_path, fmt=fmt, kinematics=machine.kinematics, tcp=tcp,
+                       start_z_mm=start_z_mm, ignore_words=ignore_words)
     check_compatible(tp, machine)
     return tp, machine
 
@@ -183,6 +185,10 @@ class RunOptions:
 
     fmt: str | None = None
     tcp: bool | None = None
+    #: reader options: Z [mm] of a G-code program that never programs Z (``--start Z=``), and
+    #: address letters whose unknown or unused words are dropped (``--ignore-word``)
+    start_z_mm: float | None = None
+    ignore_words: tuple[str, ...] = ()
     smoothing_mm: float | None = None
     corner_angle_deg: float = DEFAULT_CORNER_DEG
     nc: NcOptions = NcOptions()
@@ -440,7 +446,8 @@ def guarantee(machine: Machine, scheds: list[Schedule], opts: RunOptions) -> dic
 def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions = RunOptions()) -> Result:
     """Read, fit, schedule and block a toolpath; nothing is written."""
     t0 = time.perf_counter()
-    tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp)
+    tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp,
+                       start_z_mm=opts.start_z_mm, ignore_words=opts.ignore_words)
     machine = with_contour_model(machine, opts.contour_model)
     if opts.tracking_model == "fitted":
         from .identify import band_fitted_machine
