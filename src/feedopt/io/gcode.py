@@ -932,17 +932,24 @@ def _fmt(v: float) -> str:
 
 
 def _programs_z(path: str) -> bool:
-    """Whether the program has a Z word anywhere (comments and a tape leader aside)."""
+    """Whether the program has a Z word anywhere (comments and a tape leader aside).
+
+    A file that cannot be read to its end counts as programming Z: the reading itself then
+    reports the first thing wrong with it, in line order.
+    """
     seen_text = False
-    for _, text in _skip_leader(iter_lines(path), path, []):
-        t = text.strip()
-        if t.startswith("%"):
-            if seen_text:
-                break
-            continue
-        seen_text = seen_text or bool(t)
-        if "Z" in re.sub(r"\([^)]*\)|;.*", "", t).upper():
-            return True
+    try:
+        for _, text in _skip_leader(iter_lines(path), path, []):
+            t = text.strip()
+            if t.startswith("%"):
+                if seen_text:
+                    break
+                continue
+            seen_text = seen_text or bool(t)
+            if "Z" in re.sub(r"\([^)]*\)|;.*", "", t).upper():
+                return True
+    except InputError:
+        return True
     return False
 
 
