@@ -903,3 +903,14 @@ def test_a_program_with_z_anywhere_is_not_xy_only(tmp_path):
     tp = read(tmp_path, "G0 X0 Y0 (Z in a comment does not count)\nG0 Z5\nG1 X1 F100\n")
     assert texts(tp)[0].startswith("G0 X0 Y0") and len(tp) == 2
     assert not any("never programs Z" in w for w in tp.warnings)
+
+
+def test_ignored_words_leave_verbatim_statements_too(tmp_path):
+    # before Z is known the block is kept verbatim: the dropped words must not come back
+    tp = read(tmp_path, "G0 X0 Y0 E5 (note)\nG0 Z5\nG81 X1 Y1 Z-2 R1 H3 F50\nG80\nG1 X2 F100\n",
+              ignore_words="EH")
+    assert texts(tp)[0] == "G0 X0 Y0 (note)"
+    assert "G81 X1 Y1 Z-2 R1 F50" in texts(tp)
+    assert [w.split(": ", 1)[1] for w in tp.warnings if "--ignore-word" in w] == [
+        "dropped 1 E word that no code uses (--ignore-word E)",
+        "dropped 1 H word that no code uses (--ignore-word H)"]
