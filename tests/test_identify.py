@@ -440,7 +440,12 @@ def test_excite_program_within_limits_and_band(tmp_path, machine):
 
     res = invoke("excite", "-m", AC, "-o", out, "--axes", "X,Z", "--duration-s", 2, "--json", "-q")
     tp = read_gcode(out, machine.kinematics)
-    assert tp.axes.shape[0] == json.loads(res.stdout)["blocks"] + 1
+    # blocks of the chirp's smooth start and stop that move less than 1e-6 mm (one step of the
+    # program's 6 decimals) are the same pose to the reader, which drops them with a warning
+    dropped = sum(int(m.group(1)) for w in tp.warnings
+                  for m in [re.search(r"dropped (\d+) consecutive duplicate", w)] if m)
+    assert dropped < 0.01 * json.loads(res.stdout)["blocks"]
+    assert tp.axes.shape[0] + dropped == json.loads(res.stdout)["blocks"] + 1
     assert np.abs(tp.axes[:, names.index("Y")]).max() == 0
 
 
