@@ -166,6 +166,70 @@ def test_malformed_blocks_are_errors_naming_line_and_word(tmp_path, bad, word):
     assert word.lower() in msg.lower()
 
 
+def test_tape_leader_before_the_first_percent_is_skipped(tmp_path):
+    """NX writes an information listing, then '%', then the program named by an O word with
+    letters; the control skips the leader up to the first '%'."""
+    p = write(tmp_path, "Information listing created by\tuser\n"
+                        "Date\tMon Dec 15 10:00:00 2025\n"
+                        "\n"
+                        "%\n"
+                        "OFinal ToolPath\n"
+                        "G21 G90 G17\n"
+                        "G0 X0 Y0 Z5\n"
+                        "G1 Z0 F100\n"
+                        "G1 X10 Y2\n"
+                        "M30\n"
+                        "%\n")
+    tp = read_gcode(p)
+    np.testing.assert_array_equal(tp.P_mm, [[0, 0, 5], [0, 0, 0], [10, 2, 0]])
+    assert tp.line.tolist() == [7, 8, 9]
+    # the name is a statement (as a comment, so any control takes it), not a word or motion
+    assert texts(tp) == ["(OFinal ToolPath)", "G17", "M30"]
+    leader = [w for w in tp.warnings if "leader" in w]
+    assert len(leader) == 1 and leader[0].startswith(f"{p}:1: skipped 2 lines")
+
+
+def test_format_is_sniffed_past_a_tape_leader(tmp_path):
+    from feedopt.io import detect_format
+
+    p = write(tmp_path, "Information listing created by\tuser\n%\nOFinal ToolPath\nG0 X0 Y0 Z0\n",
+              name="t.ptp")
+    assert detect_format(p) == "gcode"
+    q = write(tmp_path, "hello\nworld\n", name="u.ptp")
+    with pytest.raises(InputError, match="cannot tell the format"):
+        detect_format(q)
+
+
+def test_text_before_a_percent_is_the_program_when_nothing_follows(tmp_path):
+    # a closing '%' only (no leader): the text before it is the program, read as today
+    tp = read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 F10\n%\n")
+    assert len(tp) == 2 and not tp.warnings
+    # a program with its end (M30) before a '%' and a note after it is not a leader either
+    tp = read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 F10\nM30\n%\n(note)\n")
+    assert len(tp) == 2 and texts(tp) == ["M30"]
+
+
+def test_without_a_percent_a_leader_is_read_as_program_text(tmp_path):
+    """No '%' line: nothing is skipped, so the listing is an error on its first line, as today."""
+    p = write(tmp_path, "Information listing created by\tuser\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+    with pytest.raises(InputError, match=rf"^{re.escape(str(p))}:1: "):
+        read_gcode(p)
+
+
+def test_program_names(tmp_path):
+    # a program number is an O word, as before; a name (O and letters) heads the program
+    tp = read(tmp_path, "O1234 (BRACKET)\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+    assert texts(tp) == ["O1234 (BRACKET)"] and len(tp) == 2
+    tp = read(tmp_path, "(header)\nN5 OPart (side 1)\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+    assert texts(tp) == ["(header)", "(N5 OPart [side 1])"] and len(tp) == 2
+    # not the first block: O and letters is no name there, but a bad word, as before
+    with pytest.raises(InputError, match=r":2: truncated word 'O'"):
+        read(tmp_path, "G0 X0 Y0 Z0\nOFinal\nG1 X1 F10\n")
+    # Sinumerik orientation keywords are not names
+    with pytest.raises(InputError, match=r":1: "):
+        read(tmp_path, "ORIWKS\nG0 X0 Y0 Z0\nG1 X1 F10\n")
+
+
 def test_not_a_program(tmp_path):
     with pytest.raises(InputError, match="no CL points"):
         read(tmp_path, "(only a comment)\nM30\n")
@@ -403,7 +467,7 @@ def test_absolute_arc_centre_g90_1(tmp_path):
 
 
 @pytest.mark.parametrize("block, message", [
-    ("G2 X10 Y0 I5.01 J0", "inconsistent arc"),
+    ("G2 X10 Y0 I5.1 J0", "inconsistent arc"),
     ("G2 X10 Y0 R4.9", "too small"),
     ("G2 X0 Y0 R5", "full circle"),
     ("G2 X10 Y0", "arc without I J or R"),
@@ -421,6 +485,76 @@ def test_slightly_inconsistent_arc_radius_is_accepted(tmp_path):
     # CAM output rounded to 3 decimals: the end radius is 0.0015 mm off.
     tp = read(tmp_path, "G0 X0 Y0 Z0\nG2 X10.0015 Y0 I5 J0 F100\n")
     assert np.array_equal(tp.P_mm[-1], [10.0015, 0, 0])
+
+
+def _spiral_check(tp, line, start, centre, r0, r1, sweep, tol):
+    """The points of ``line`` start after ``start``, end exactly at its end, lie on the spiral
+    r = r0 + (r1 - r0) * turned / sweep about ``centre`` (XY) and stay within ``tol`` of it."""
+    k = np.flatnonzero(tp.line == line)
+    np.testing.assert_array_equal(tp.P_mm[k[0] - 1], start)  # the arc starts where the tool is
+    pts = tp.P_mm[np.concatenate([[k[0] - 1], k])]
+    rel = pts[:, :2] - centre
+    turned = np.concatenate([[0.0], np.cumsum(signed_angles(
+        np.column_stack([pts[:, :2], np.zeros(len(pts))]), np.append(centre, 0.0),
+        np.array([0, 0, 1.0])))])
+    assert turned[-1] == pytest.approx(sweep, abs=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(rel, axis=1), r0 + (r1 - r0) * turned / sweep,
+                               rtol=0, atol=1e-9)
+    # each chord stays within tol of the spiral between its ends (sampled densely)
+    worst = 0.0
+    for a, b, ta, tb in zip(pts[:-1, :2], pts[1:, :2], turned[:-1], turned[1:]):
+        th = np.linspace(ta, tb, 201)
+        a0 = math.atan2(*(rel[0][::-1]))
+        r = r0 + (r1 - r0) * th / sweep
+        q = centre + np.column_stack([r * np.cos(a0 + th), r * np.sin(a0 + th)])
+        d = b - a
+        u = np.clip((q - a) @ d / (d @ d), 0, 1)
+        worst = max(worst, float(np.linalg.norm(q - a - np.outer(u, d), axis=1).max()))
+    assert worst <= tol * (1 + 1e-6)
+    return pts
+
+
+def test_inch_arc_with_rounded_radii_runs_as_a_spiral(tmp_path):
+    """CAM output rounded to 4 decimals in inches: the end radius is 2.6 um longer than the
+    start radius (hand-computed below). LinuxCNC accepts up to 2 x 0.001 x sqrt 2 in; so does
+    feedopt, and the arc becomes a spiral from one radius to the other."""
+    tp = read(tmp_path, "G20 G17 G90 G94\nG0 X.7542 Y.9099 Z0\n"
+                        "G03 X.8154 Y.8153 I.0932 J-.0067 F10\n", chord_tol_mm=0.001)
+    s, e, c = np.array([.7542, .9099]), np.array([.8154, .8153]), np.array([.7542 + .0932,
+                                                                             .9099 - .0067])
+    r0, r1 = math.hypot(.0932, -.0067) * 25.4, math.hypot(*(e - c)) * 25.4
+    assert 2.5e-3 < r1 - r0 < 2.7e-3  # mm: over today's 2 um / 0.1% window, under LinuxCNC's
+    # counter-clockwise from the start's angle to the end's (both hand-computable from I J)
+    sweep = (math.atan2(*(e - c)[::-1]) - math.atan2(*(s - c)[::-1])) % (2 * math.pi)
+    pts = _spiral_check(tp, 3, np.array([.7542 * 25.4, .9099 * 25.4, 0.0]), c * 25.4, r0, r1,
+                        sweep, 0.001)
+    np.testing.assert_array_equal(pts[-1], np.array([.8154, .8153, 0.0]) * 25.4)
+
+
+@pytest.mark.parametrize("units, r, dr, ok", [
+    # mm program: 0.0283 mm absolute, or 0.1% of the radius up to 2.83 mm
+    ("G21", 1.0, 0.028, True), ("G21", 1.0, 0.029, False),
+    ("G21", 100.0, 0.099, True), ("G21", 100.0, 0.101, False),
+    ("G21", 5000.0, 2.82, True), ("G21", 5000.0, 2.84, False),  # 0.06%, but over 100 x 0.0283
+    # inch program, compared in inches: 0.00283 in absolute (0.0718 mm)
+    ("G20", 0.5, 0.0028, True), ("G20", 0.5, 0.0029, False),
+])
+def test_centre_arc_radius_tolerance_is_linuxcncs(tmp_path, units, r, dr, ok):
+    """A quarter turn about (0, 0) from radius r to r + dr, in program units."""
+    prog = f"{units} G17 G90\nG0 X{r!r} Y0 Z0\nG3 X0 Y{r + dr!r} I{-r!r} J0 F10\n"
+    if not ok:
+        with pytest.raises(InputError, match=r":3: inconsistent arc.*LinuxCNC accepts"):
+            read(tmp_path, prog)
+        return
+    tp = read(tmp_path, prog, chord_tol_mm=0.001)
+    scale = 25.4 if units == "G20" else 1.0
+    _spiral_check(tp, 3, np.array([r * scale, 0, 0]), np.zeros(2), r * scale, (r + dr) * scale,
+                  math.pi / 2, 0.001)
+
+
+def test_spiral_ending_on_the_start_ray_is_a_full_turn(tmp_path):
+    tp = read(tmp_path, "G0 X10 Y0 Z0\nG2 X10.02 Y0 I-10 J0 F100\n", chord_tol_mm=0.001)
+    _spiral_check(tp, 2, np.array([10.0, 0, 0]), np.zeros(2), 10.0, 10.02, -2 * math.pi, 0.001)
 
 
 def test_huge_arc_is_refused(tmp_path):
@@ -648,3 +782,135 @@ def test_linuxcnc_boat(shared_data):
     # The README's tooltip ranges (Z -8.35..10.82) hold in the part frame.
     assert tp.P_mm[:, 2].min() == pytest.approx(-8.35)
     assert tp.P_mm[:, 2].max() == pytest.approx(10.818)
+
+
+# -- words no code uses, --ignore-word ---------------------------------------------------------
+
+def test_unused_word_on_a_motion_block_is_refused_with_file_line_and_word(tmp_path):
+    """G1 modal, then a block with a Q word no code uses: LinuxCNC refuses it; so does feedopt
+    (today it passed, and a block 'Q2.5' appeared in the output)."""
+    p = write(tmp_path, "G21 G90 G94\nG0 X0 Y0 Z0 A0 C0\nG1 X1 F100\n"
+                        "N120 Y19.9042 Z2.9903 C37.5388 Q2.5\nM30\n")
+    with pytest.raises(InputError) as exc:
+        read_gcode(p, kinematics=AC)
+    msg = str(exc.value)
+    assert msg.startswith(f"{p}:4: word Q2.5 is used by no code") and "--ignore-word Q" in msg
+    assert "\n" not in msg
+
+
+def test_ignore_word_drops_unused_words_with_one_warning(tmp_path):
+    prog = ("G21 G90 G94\nG0 X0 Y0 Z0 A0 C0\nG1 X1 F100\nN120 Y19.9042 Z2.9903 C37.5388 Q2.5\n"
+            "G1 X2 Q1 E0.3\nG0 Z5 E1\nG83 X3 Y3 Z-5 R1 Q2 F50\nG80\nM30\n")
+    p = write(tmp_path, prog)
+    tp = read_gcode(p, kinematics=AC, ignore_words=["Q", "e"])
+    # the same program without the unused words reads to the same toolpath
+    clean = write(tmp_path, prog.replace(" Q2.5", "").replace(" Q1", "").replace(" E0.3", "")
+                  .replace(" E1", ""), name="clean.ngc")
+    ref = read_gcode(clean, kinematics=AC)
+    np.testing.assert_array_equal(tp.P_mm, ref.P_mm)
+    np.testing.assert_array_equal(tp.axes, ref.axes)
+    assert texts(tp) == texts(ref)
+    assert not any(t.startswith("Q") for t in texts(tp))
+    assert any("G83 X3 Y3 Z-5 R1 Q2 F50" in t for t in texts(tp))  # the cycle's Q is kept
+    got = [w for w in tp.warnings if "--ignore-word" in w]
+    assert got == [f"{p}:4: dropped 2 Q words that no code uses (--ignore-word Q)",
+                   f"{p}:5: dropped 2 E words that no code uses (--ignore-word E)"]
+
+
+@pytest.mark.parametrize("block", [
+    "G4 P0.5", "G10 L2 P1 X0 Y0 Z0", "G64 P0.01 Q0.005", "G54.1 P3", "G05.1 Q1", "G5 P10000",
+    "G81 X1 Y1 Z-2 R1 L2 F50", "G82 X1 Y1 Z-2 R1 P0.2 F50", "G83 X1 Y1 Z-2 R1 Q0.5 F50",
+    "G73 X1 Y1 Z-2 R1 Q0.5 K2 F50", "G43 H1 Z5", "G43.4 H2", "G41 D1 X1 Y1", "T1 M6 D1",
+    "D2", "M66 P0 L3 Q5", "M62 P1", "M101 P1 Q2", "G3 X1 Y1 I0.5 J0.5 P2 F50", "G96 S200 D3000",
+    "M3 S1000",
+])
+def test_words_used_by_their_codes_still_pass(tmp_path, block):
+    tp = read(tmp_path, f"G21 G90 G94\nG0 X0 Y0 Z0\n{block}\nG80\nG0 X5 Y5 Z5\nG1 X6 F100\n")
+    assert len(tp) >= 2 and not [w for w in tp.warnings if "--ignore-word" in w]
+
+
+@pytest.mark.parametrize("block, word", [
+    ("G1 X2 P3 F100", "P3"), ("G0 X2 L1", "L1"), ("G1 X2 H1 F100", "H1"),
+    ("G1 X2 D1 F100", "D1"), ("G49 H1", "H1"), ("Q5", "Q5"), ("G4 Q1", "Q1"),
+])
+def test_unused_words_are_refused(tmp_path, block, word):
+    with pytest.raises(InputError, match=rf":3: word {word} is used by no code"):
+        read(tmp_path, f"G21 G90 G94\nG0 X0 Y0 Z0\n{block}\nG1 X6 F100\n")
+
+
+def test_unknown_letter_error_names_the_escape_hatch(tmp_path):
+    with pytest.raises(InputError, match=r":2: unknown word 'E5'.*--ignore-word E"):
+        read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 E5 F100\n")
+
+
+@pytest.mark.parametrize("letter", ["X", "G", "N", "F", "I", "R", "QQ", "1", ""])
+def test_ignore_word_refuses_letters_motion_needs(tmp_path, letter):
+    with pytest.raises(FeedoptError, match="--ignore-word"):
+        read(tmp_path, "G0 X0 Y0 Z0\nG1 X1 F100\n", ignore_words=[letter])
+
+
+def test_subprogram_call_m97_is_refused(tmp_path):
+    with pytest.raises(InputError, match=":2: subprogram call M97"):
+        read(tmp_path, "G0 X0 Y0 Z0\nM97 P1000\n")
+
+
+# -- XY-only programs --------------------------------------------------------------------------
+
+SHEETCAM_LIKE = """
+    G21 G90
+    G0 X0 Y0
+    M3
+    G1 X10 Y0 F1500
+    G3 X20 Y0 I5 J0
+    G1 X20 Y-5
+    M5
+    M30
+    """
+
+
+@pytest.mark.parametrize("kin", [None, Kinematics("xyz"), Kinematics("xy")])
+def test_xy_only_program_runs_at_z0_with_a_warning(tmp_path, kin):
+    tp = read(tmp_path, SHEETCAM_LIKE, kinematics=kin)
+    assert (tp.P_mm[:, 2] == 0).all()
+    np.testing.assert_array_equal(tp.P_mm[0], [0, 0, 0])
+    np.testing.assert_array_equal(tp.P_mm[-1], [20, -5, 0])
+    assert tp.move[0] == RAPID and (tp.move[1:] == FEED).all()
+    # the half circle is there, radius 5 about (15, 0)
+    arc = tp.P_mm[tp.line == 5]
+    np.testing.assert_allclose(np.linalg.norm(arc[:, :2] - [15, 0], axis=1), 5, atol=1e-9)
+    w = [w for w in tp.warnings if "never programs Z" in w]
+    assert len(w) == 1 and ":2: " in w[0] and "Z is taken as 0 mm" in w[0]
+
+
+def test_xy_only_program_takes_z_from_start(tmp_path):
+    tp = read(tmp_path, SHEETCAM_LIKE, kinematics=Kinematics("xyz"), start_z_mm=-1.5)
+    assert (tp.P_mm[:, 2] == -1.5).all()
+    assert any("Z is taken as -1.5 mm (from --start)" in w for w in tp.warnings)
+
+
+def test_xy_only_program_on_a_five_axis_machine_is_refused(tmp_path):
+    for start in (None, 2.0):
+        with pytest.raises(InputError, match=r":4: feed move from an unknown position \(Z.*"
+                                             r"never programs Z"):
+            read(tmp_path, SHEETCAM_LIKE, kinematics=AC, start_z_mm=start)
+
+
+def test_a_program_with_z_anywhere_is_not_xy_only(tmp_path):
+    # Z comes later (after a feed move): the feed move from an unknown Z stays an error
+    with pytest.raises(InputError, match=r":2: feed move from an unknown position \(Z"):
+        read(tmp_path, "G0 X0 Y0\nG1 X1 F100\nG0 Z5\n", start_z_mm=0.0)
+    # ... and a rapid before Z is known stays a statement; no warning
+    tp = read(tmp_path, "G0 X0 Y0 (Z in a comment does not count)\nG0 Z5\nG1 X1 F100\n")
+    assert texts(tp)[0].startswith("G0 X0 Y0") and len(tp) == 2
+    assert not any("never programs Z" in w for w in tp.warnings)
+
+
+def test_ignored_words_leave_verbatim_statements_too(tmp_path):
+    # before Z is known the block is kept verbatim: the dropped words must not come back
+    tp = read(tmp_path, "G0 X0 Y0 E5 (note)\nG0 Z5\nG81 X1 Y1 Z-2 R1 H3 F50\nG80\nG1 X2 F100\n",
+              ignore_words="EH")
+    assert texts(tp)[0] == "G0 X0 Y0 (note)"
+    assert "G81 X1 Y1 Z-2 R1 F50" in texts(tp)
+    assert [w.split(": ", 1)[1] for w in tp.warnings if "--ignore-word" in w] == [
+        "dropped 1 E word that no code uses (--ignore-word E)",
+        "dropped 1 H word that no code uses (--ignore-word H)"]
