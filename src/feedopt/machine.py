@@ -260,8 +260,9 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     offsets = tuple(ctx.number(kin_node, k, "kinematics", positive=False) if k in kin_node else 0.0
                     for k in _OFFSET_KEYS.get(kind, ()))
     branch = kin_node.get("tilt_branch", None)
-    if branch not in (None, "positive", "negative"):
-        ctx.fail(kin_node, "tilt_branch", f"kinematics.tilt_branch must be positive or negative, got {branch!r}")
+    if branch not in (None, "auto", "positive", "negative"):
+        ctx.fail(kin_node, "tilt_branch", f"kinematics.tilt_branch must be auto, positive or negative, "
+                 f"got {branch!r}")
     sing = ctx.number(kin_node, "singular_tilt_rad", "kinematics") if "singular_tilt_rad" in kin_node else 1e-5
 
     period = ctx.number(doc, "servo_period_s", "")
@@ -277,13 +278,18 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
                      f"{', '.join(KINEMATICS_AXES[kind])})")
         axes.append(_parse_axis(ctx, axes_node, name, rotary=name in "ABC"))
 
-    tilt_sign = 1
+    # The branch (sign of the tilt axis A or B): `auto` (the default) prefers the positive sign
+    # (the negative one where the tilt travel has no positive side) and switches it per segment
+    # and at pole crossings where that keeps C continuous and the travel allows it
+    # (kinematics.plan_branches); `positive` / `negative` fix it.
+    tilt_sign, travel = 1, None
     if kind in _OFFSET_KEYS:
         tilt_axis = axes[3]
-        if branch == "negative" or (branch is None and tilt_axis.travel is not None
-                                    and tilt_axis.travel[1] <= 0):
+        travel = tilt_axis.travel
+        if branch == "negative" or (branch in (None, "auto") and travel is not None and travel[1] <= 0):
             tilt_sign = -1
-    kin = Kinematics(kind, offsets or (0.0, 0.0), tilt_sign, sing)
+    kin = Kinematics(kind, offsets or (0.0, 0.0), tilt_sign, sing, travel,
+                     branch in ("positive", "negative"))
 
     tan = ctx.mapping(doc, "tangential", "tangential", _LIMIT_KEYS, required=_LIMIT_KEYS)
     tangential = Limits(*(ctx.number(tan, k, "tangential") for k in _LIMIT_KEYS))
