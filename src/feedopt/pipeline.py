@@ -20,7 +20,7 @@ from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .schedule import Schedule, schedule_segment
-from .kinematics import axes_jet
+from .kinematics import axes_jet, plan_branches
 from .machine import Machine, load_machine, with_contour_model
 from .path import PathSpline, corner_indices, fit_path, polyline_deviation
 from .toolpath import FEED, Toolpath
@@ -86,18 +86,27 @@ def fit_segments(tp: Toolpath, machine: Machine, smoothing_mm: float | None = No
                  corner_angle_deg: float = DEFAULT_CORNER_DEG) -> list[Segment]:
     """Fit splines to every cutting segment and map its CL points to machine axes."""
     segs = []
-    c_prev = None
+    c_prev = sign_prev = stop_prev = None
     for sl in split_segments(tp, corner_angle_deg):
         P = tp.P_mm[sl]
         O = tp.O[sl] if (tp.has_orientation and machine.kinematics.five_axis) else None
         path = fit_path(P, O, smoothing_mm=smoothing_mm)
         c_ref = _rotary_reference(tp, machine, sl.start)
         c_start = c_ref if c_ref is not None else c_prev
+        if machine.kinematics.five_axis:
+            # the segment's branch (tilt sign) along s, C continuous through pole crossings
+            c_start = plan_branches(machine.kinematics, path, c_start, prefer=sign_prev,
+                                    joined=stop_prev == sl.start + 1,
+                                    orientation_tol_rad=machine.contour_orientation_rad)
+            sign_prev, stop_prev = c_start.end_sign, sl.stop
         qj, singular = axes_jet(machine.kinematics, path.position(path.s_cl_mm),
-                                path.orientation(path.s_cl_mm), c_start=c_start)
+                                path.orientation(path.s_cl_mm), c_start=c_start, s=path.s_cl_mm)
         q = qj[0]
         if machine.kinematics.five_axis:
             c_prev = float(q[-1, 4])
+            crossing = [c.s_mm for c in c_start.crossings]
+            singular = np.array([i for i in singular
+                                 if not any(abs(path.s_cl_mm[i] - x) < 1e-6 for x in crossing)], dtype=int)
         lines = tuple(int(tp.line[sl][i]) for i in singular)
         dev = polyline_deviation(path, P)
         k = int(np.argmax(dev))
@@ -135,6 +144,26 @@ def fit_warnings(segs: list[Segment], machine: Machine) -> list[str]:
         if sg.singular_lines:
             out.append(f"tool axis vertical (A/B = 0 singularity) near line {sg.singular_lines[0]}: "
                        "C held there")
+    return out
+
+
+def _flip_warnings(machine: Machine, segs: list[Segment], blocks: list) -> list[str]:
+    """One warning per C flip at a pole crossing no branch could avoid, naming block and line."""
+    out, n = [], 0
+    kin = machine.kinematics
+    for sg, bl in zip(segs, blocks):
+        plan = sg.c_start
+        for c in getattr(plan, "flips", ()):
+            b = int(np.clip(np.searchsorted(bl.s_edges, c.s_mm, side="right") - 1, 0, bl.s_edges.size - 2))
+            why = (f"kinematics.tilt_branch fixes the {'positive' if kin.tilt_sign > 0 else 'negative'} branch"
+                   if kin.branch_fixed else f"the {kin.rotary_names[0]} travel forbids the other sign")
+            out.append(f"block {n + b + 1} (line {int(bl.lines[b])}): the tool axis passes through vertical and "
+                       f"{why}: C turns 180 deg there, over {2 * c.half_width_mm * 1000:.3g} um of path, "
+                       "and the feed slows down for it")
+        if plan is not None and not getattr(plan, "travel_ok", True):
+            out.append(f"no branch keeps {kin.rotary_names[0]} inside its travel in the segment ending at line "
+                       f"{int(bl.lines[-1])}")
+        n += bl.s_edges.size - 1
     return out
 
 
@@ -462,6 +491,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
     blocks = [plan_blocks(sc, machine, tp.line[sg.points], bopts) for sc, sg in zip(scheds, segs)]
     reports = [block_report(sc, bl) for sc, bl in zip(scheds, blocks)]
+    flip_warnings = _flip_warnings(machine, segs, blocks)
     events, clamped = build_events(tp, machine, q_all, segs, blocks, tcp_out, inverse_time, opts)
 
     cycle_s = float(sum(sc.duration_s for sc in scheds))
@@ -492,6 +522,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
             "max_ratio": fam,
         },
         "warnings": list(tp.warnings) + fit_warnings(segs, machine)
+        + flip_warnings
         + ([f"{clamped} blocks had their inverse-time F clamped to {opts.max_inverse_time:g} 1/min"]
            if clamped else []),
     }

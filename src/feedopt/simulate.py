@@ -166,7 +166,8 @@ def axes_table(machine: Machine, path: PathSpline, c_start=None, per_mm: float =
         # A short chord with a large rotary step is a feature far narrower than the table
         # step: the path's own points and quarter points between them join the table.
         quarters = fit[:-1, None] + np.diff(fit)[:, None] * np.array([0.0, 0.25, 0.5, 0.75])
-        s_tab = np.unique(np.concatenate([s_tab, quarters.ravel(), fit[-1:]]))
+        s_tab = np.unique(np.concatenate([s_tab, quarters.ravel(), fit[-1:],
+                                          getattr(c_start, "feature_s", np.zeros(0))]))
     qj, _ = axes_jet(machine.kinematics, path.position(s_tab), path.orientation(s_tab), c_start=c_start)
 
     def q_of_s(s):
