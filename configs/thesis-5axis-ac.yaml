@@ -9,6 +9,10 @@ kinematics:
   type: ac-table          # A tilts the table about X, C turns on the tilted table (MODEL.md section 2)
   L_ac_z: 0.0             # mm, C-table surface to A axis; the thesis gives no value
   L_tya_z: 0.0            # mm, A axis to the X-Y table surface; the thesis gives no value
+  # tilt_branch: auto     # (default) A's sign is chosen per segment and switched where the tool
+  #                       # axis passes exactly through vertical, so C stays continuous there;
+  #                       # positive / negative would fix it (C then turns 180 deg at such a
+  #                       # crossing, slowly)
 servo_period_s: 1.0e-4    # 10 kHz
 axes:
   X:
@@ -27,6 +31,9 @@ axes:
     plant: {Ka: 1.27, Kt: 0.33, rg: 5.60e-3, J: 8.11e-5, B: 1.10e-3}
     pid: {Kp: 245.55, Ki: 1227.7, Kd: 7.0147}
     limits: {vmax: 3, amax: 35, jmax: 450}                            # rad/s, rad/s^2, rad/s^3
+    # travel_deg: not given (the thesis gives none), so A may tilt either way and both branches
+    # are allowed; e.g. travel_deg: [0, 120] would forbid negative A, and a tool axis passing
+    # through vertical would then need a slow 180 deg turn of C instead of A changing sign.
   C:
     plant: {Ka: 1.27, Kt: 0.33, rg: 1.11e-2, J: 2.21e-4, B: 2.90e-3}
     pid: {Kp: 335.03, Ki: 1675.1, Kd: 9.5925}
