@@ -366,6 +366,9 @@ class _Window:
             self.at_start, self.at_end = g0 == 0, self.g[-1] == t.size - 1
             self.q_start = prob.geom.q[0]
         self.geom = prob.geom.subset(self.g)
+        #: the control points the window's grid points depend on (a cache key)
+        self.cols = slice(int(st[self.g[0]]), int(st[self.g[-1]]) + w + 1)
+        self._last = None
         self.band = tuple(B[self.g] for B in prob.band)
         self.start = st[self.g]
         qb, qs = prob.quad_band
@@ -386,7 +389,14 @@ class _Window:
         out = [c.ratios(self.geom, kin) for c in self.prob.constraints if not getattr(c, "nonlocal_", False)]
         if self.nonlocal_:
             resp = self.nonlocal_[0].response
-            x, aux = resp.states(self.geom.s, h, h1, kin, self.x_entry, self.at_start, self.at_end, want=jac)
+            # A trial that is accepted is linearised next: keep what its evaluation computed
+            # (the states' partials cost little beside the states themselves).
+            key = coef[self.cols].tobytes()
+            if self._last is not None and self._last[0] == key:
+                x, aux = self._last[1]
+            else:
+                x, aux = resp.states(self.geom.s, h, h1, kin, self.x_entry, self.at_start, self.at_end, want=True)
+                self._last = (key, (x, aux))
             e = resp.errors(x, kin, self.geom.q, self.q_start)
             dE = resp.sensitivities(aux, x, kin, self.band, self.start, self.lo, self.hi - self.lo) if jac else None
             tail = None

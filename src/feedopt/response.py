@@ -36,9 +36,9 @@ from .errors import FeedoptError
 from .servo import error_polynomials
 
 #: |Re p| * duration per chunk of the linear scan (keeps exp() within float range)
-_CHUNK_DECAY = 200.0
-#: below this |z| the phi functions come from their Taylor series (no cancellation)
-_PHI_TAYLOR = 0.5
+_CHUNK_DECAY = 500.0
+#: below this |z| the phi functions come from the backward recurrence (no cancellation)
+_PHI_TAYLOR = 1.0
 _H_FLOOR = 1e-12
 #: times after a segment's stop at which the model looks at the loops' overshoot
 TAIL_POINTS = 48
@@ -142,25 +142,28 @@ def modal_system(machine) -> ModalSystem:
 # -- exact integration of a cubic-Hermite input over one interval ------------------------------
 
 def _phi(z: np.ndarray, kmax: int = 5) -> np.ndarray:
-    r""":math:`φ_0..φ_{kmax}` at z: :math:`φ_k(z) = \sum_n z^n / (n + k)!`, (kmax + 1, ...)."""
+    r""":math:`φ_0..φ_{kmax}` at z: :math:`φ_k(z) = \sum_n z^n / (n + k)!`, (kmax + 1, ...).
+
+    Forward recurrence :math:`φ_k = (φ_{k-1} - 1/(k-1)!) / z` where |z| >= 1 (errors shrink by
+    k/|z|); where |z| < 1 it cancels, and the backward recurrence
+    :math:`φ_{k-1} = z φ_k + 1/(k-1)!` runs instead from a high order, where
+    :math:`φ_K ≈ e^{z/(K+1)} / K!` is good to O(z^2/K^3) and that error shrinks by |z|/k a step.
+    """
     z = np.asarray(z)
     out = np.empty((kmax + 1,) + z.shape, dtype=z.dtype)
     out[0] = np.exp(z)
     small = np.abs(z) < _PHI_TAYLOR
     zb = np.where(small, 1.0, z)
-    zs = z[small]
     for k in range(1, kmax + 1):
-        # recurrence phi_k = (phi_{k-1} - 1/(k-1)!) / z, stable for |z| not small
         out[k] = (out[k - 1] - 1.0 / factorial(k - 1)) / zb
-        if zs.size:
-            # Taylor series where cancellation would eat the recurrence (|z| < 1/2: 14 terms
-            # reach 1e-17)
-            term = np.full(zs.shape, 1.0 / factorial(k), dtype=z.dtype)
-            acc = term.copy()
-            for n in range(1, 15):
-                term = term * zs / (n + k)
-                acc = acc + term
-            out[k][small] = acc
+    if small.any():
+        zs = np.where(small, z, 0.0)
+        top = kmax + 12
+        ph = np.exp(zs / (top + 1)) / factorial(top)
+        for k in range(top, 0, -1):
+            ph = zs * ph + 1.0 / factorial(k - 1)   # now phi_{k-1}
+            if k - 1 <= kmax and k - 1 >= 1:
+                out[k - 1] = np.where(small, ph, out[k - 1])
     return out
 
 
