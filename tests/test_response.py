@@ -152,6 +152,10 @@ def test_window_values_continue_the_whole_segment(blade_problem):
             assert np.allclose(r.value[:, 0], full[r.names[0]][win.g], rtol=1e-9, atol=1e-12)
 
 
+def machine_limit(res):
+    return res.machine.contour_position_mm * (1 + 1e-9)
+
+
 def test_blade_response_model_agrees_with_the_simulation_where_the_series_does_not():
     """On the bundled blade's schedule the response model's predicted contour error is within
     10% of the servo simulation of that schedule; the truncated series, evaluated on the same
@@ -163,6 +167,7 @@ def test_blade_response_model_agrees_with_the_simulation_where_the_series_does_n
     sim = ver.summary["max_contour_position_mm"]
     pred = res.summary["predicted"]["max_contour_position_mm"]
     assert abs(pred / sim - 1) <= 0.10, (pred, sim)
+    assert pred <= machine_limit(res) and sim <= machine_limit(res)
     sc = res.schedules[0]
     path, machine, cap, spacing, c_start, programmed = sc.problem.setup_args
     series = opt.setup(path, with_tracking_model(machine, "series"), cap, spacing, c_start, programmed,
@@ -171,3 +176,27 @@ def test_blade_response_model_agrees_with_the_simulation_where_the_series_does_n
     ratio = [r for r in series.ratios(sc.feed.coef) if r.names == ("contour_position",)][0]
     pred_series = float(ratio.value.max()) * machine.contour_position_mm
     assert pred_series / sim >= 3.0, (pred_series, sim)
+
+
+def test_blocks_csv_carries_the_simulated_block_maxima(tmp_path):
+    """blocks.csv gives, beside the model's prediction, the simulation's largest contour error
+    in each block: their maximum is the summary's verified figure; without verification the
+    cells are empty."""
+    from feedopt.pipeline import run
+
+    src = ROOT / "samples" / "planar_corners.csv"
+    xy = ROOT / "configs" / "thesis-2axis.yaml"
+    s = run(src, xy, tmp_path / "v", RunOptions())
+    rows = (tmp_path / "v" / "planar_corners.blocks.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    col = head.index("sim_contour_position_um")
+    sim = np.array([float(r.split(",")[col]) for r in rows[1:]])
+    assert sim.max() == pytest.approx(s["verified"]["max_contour_position_mm"] * 1000, rel=1e-3)
+    pred = np.array([float(r.split(",")[head.index("contour_position_um")]) for r in rows[1:]])
+    # the two-axis model is pessimistic at some corners and the guarantee loop relaxes it
+    # there: a prediction over the limit comes with the reason
+    assert pred.max() > 20.0
+    assert any("relaxed the model's limit" in w for w in s["warnings"])
+    run(src, xy, tmp_path / "n", RunOptions(verify=False))
+    rows = (tmp_path / "n" / "planar_corners.blocks.csv").read_text().splitlines()
+    assert {r.split(",")[col] for r in rows[1:]} == {""}

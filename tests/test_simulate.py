@@ -82,7 +82,7 @@ def test_guarantee_loop_tightens_an_optimistic_model():
     for sc in res.schedules:
         feed, sc.problem = optimize_segment(sc.segment.path, optimistic, programmed_feed=False)
         sc.set_feed(feed)
-    out = guarantee(true_machine, res.schedules, 6)
+    out, _ = guarantee(true_machine, res.schedules, 6)
     assert out["rounds"] >= 1
     assert out["ok"], out
     assert out["max_contour_position_mm"] <= 0.020 and out["max_drive_ratio"] <= 1.01

@@ -20,7 +20,7 @@ from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .schedule import Schedule, schedule_segment
-from .verify import guarantee
+from .verify import block_maxima, guarantee
 from .kinematics import axes_jet, plan_branches
 from .machine import Machine, load_machine, with_contour_model, with_tracking_model
 from .path import PathSpline, corner_indices, fit_path, polyline_deviation
@@ -376,13 +376,17 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     inverse_time = five and feed_mode == "inverse-time"
     q_all = machine_axes_all(tp, machine, segs)
     scheds = schedule_all(tp, machine, segs, opts)
-    verified = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm)
-                if opts.verify else None)
+    verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm)
+                      if opts.verify else (None, None))
     prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
     bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
     blocks = [plan_blocks(sc, machine, tp.line[sg.points], bopts) for sc, sg in zip(scheds, segs)]
     reports = [block_report(sc, bl) for sc, bl in zip(scheds, blocks)]
+    for rep, bl, sim in zip(reports, blocks, sims or [None] * len(blocks)):
+        # the simulation's own per-block maxima beside the model's (NaN: not verified)
+        pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
+        rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
     flip_warnings = _flip_warnings(machine, segs, blocks)
     events, clamped = build_events(tp, machine, q_all, segs, blocks, tcp_out, inverse_time, opts)
 
@@ -428,6 +432,17 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     }
     if verified is not None:
         summary["verified"] = verified
+        pred = summary["predicted"]
+        for key, lim, unit, scale in (("max_contour_position_mm", machine.contour_position_mm, "um", 1000),
+                                      ("max_contour_orientation_rad", machine.contour_orientation_rad, "mrad", 1000)):
+            if pred[key] > lim * (1 + 1e-6) and verified[key] <= lim * (1 + 1e-9):
+                # the guarantee loop relaxed a pessimistic analytic model where the loops were
+                # found within the limit: say so rather than show a figure over a limit bare
+                summary["warnings"].append(
+                    f"the analytic model predicts {pred[key] * scale:.2f} {unit}, above the "
+                    f"{lim * scale:g} {unit} limit, where the servo simulation finds "
+                    f"{verified[key] * scale:.2f} {unit}: the guarantee loop relaxed the model's "
+                    "limit there (blocks.csv has both figures per block)")
         if not verified["ok"]:
             summary["warnings"].append(
                 f"the servo simulation still exceeds a limit after {verified['rounds']} rounds of the "
@@ -524,11 +539,7 @@ def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
     blocks = []
     n = 0
     for sc, bl, sim in zip(res.schedules, res.blocks, ver.sims):
-        k = np.clip(np.searchsorted(bl.t_edges, sim.t_s, side="right") - 1, 0, bl.t_edges.size - 2)
-        worst = np.zeros(bl.t_edges.size - 1)
-        np.maximum.at(worst, k, sim.contour_mm)
-        ori = np.zeros_like(worst)
-        np.maximum.at(ori, k, sim.orientation_rad)
+        worst, ori = block_maxima(bl.t_edges, sim)
         for b in range(worst.size):
             blocks.append((n + b + 1, int(bl.lines[b]), float(worst[b]), float(ori[b])))
         n += worst.size

@@ -159,8 +159,19 @@ def _restore_snapshot(scheds: list, snap: list) -> None:
             sc.set_feed(FeedSpline(sc.problem.knots, coef, sc.feed.length_mm))
 
 
+def block_maxima(t_edges: np.ndarray, sim) -> tuple[np.ndarray, np.ndarray]:
+    """Simulated contour and orientation errors, the largest in each block (the settling
+    tail counts for the last block)."""
+    k = np.clip(np.searchsorted(t_edges, sim.t_s, side="right") - 1, 0, t_edges.size - 2)
+    pos = np.zeros(t_edges.size - 1)
+    np.maximum.at(pos, k, sim.contour_mm)
+    ori = np.zeros_like(pos)
+    np.maximum.at(ori, k, sim.orientation_rad)
+    return pos, ori
+
+
 def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
-              end_overshoot_limit_mm: float | None = None) -> dict:
+              end_overshoot_limit_mm: float | None = None) -> tuple[dict, list]:
     """Make the schedule hold on the servo simulation, and as fast as the simulation allows.
 
     Simulate; where the true contour error (or a drive signal) exceeds its limit, tighten that
@@ -168,7 +179,8 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
     analytic model proves pessimistic (simulated error well inside the limit where the model
     binds), relax its limit locally by the measured slack, at most 2x a round, and re-optimise.
     Repeat for ``rounds_max`` rounds; the fastest schedule the simulation accepted is
-    kept (the optimised one, if none passed, is reported as failing).
+    kept (the optimised one, if none passed, is reported as failing). Returns the verified
+    figures and the simulations of the schedule kept.
     """
     from .feed import FeedSpline
     from .optimize import GRID_PER_SPAN, _support_min, restore, solve
@@ -260,4 +272,4 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
     out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, first_simulation_ok=first_ok,
                cycle_time_unverified_s=unverified,
                loop_cost_s=float(sum(sc.duration_s for sc in scheds)) - unverified)
-    return out
+    return out, ver.sims

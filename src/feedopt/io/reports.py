@@ -19,7 +19,12 @@ from .nc import format_program
 BLOCK_COLUMNS = ("block,source_line,s_start_mm,s_end_mm,length_mm,time_s,feed_start_mm_min,"
                  "feed_min_mm_min,feed_max_mm_min,feed_end_mm_min,contour_position_um,"
                  "contour_orientation_mrad,axis_velocity_ratio,axis_acceleration_ratio,"
-                 "axis_jerk_ratio,binding,segment")
+                 "axis_jerk_ratio,binding,segment,sim_contour_position_um,sim_contour_orientation_mrad")
+
+
+def _opt(v: float) -> str:
+    """A figure that may be missing (NaN: empty cell)."""
+    return "" if v != v else f"{v:.4g}"
 
 
 def blocks_csv(res) -> str:
@@ -41,7 +46,8 @@ def blocks_csv(res) -> str:
                 f"{rep['feed_max'][b]:.6g}", f"{rep['feed_end'][b]:.6g}",
                 f"{rep['contour_position_um'][b]:.4g}", f"{rep['contour_orientation_mrad'][b]:.4g}",
                 f"{rep['axis_velocity_ratio'][b]:.4g}", f"{rep['axis_acceleration_ratio'][b]:.4g}",
-                f"{rep['axis_jerk_ratio'][b]:.4g}", str(rep["binding"][b]), str(k + 1)]))
+                f"{rep['axis_jerk_ratio'][b]:.4g}", str(rep["binding"][b]), str(k + 1),
+                _opt(rep["sim_contour_position_um"][b]), _opt(rep["sim_contour_orientation_mrad"][b])]))
         s_off += float(bl.s_edges[-1])
     return "\n".join(out) + "\n"
 
