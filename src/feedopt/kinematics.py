@@ -546,7 +546,6 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
         if rm < thr and 1e-9 * L < sm < L * (1 - 1e-9) and (not poles or sm - poles[-1] > 1e-9 * L):
             poles.append(float(sm))
     crossings = []
-    one = np.ones(1)
     for sm in poles:
         # crossing or touch: does the azimuth on one branch turn by ~pi through the pole?
         eta = 1e-6 * max(L, 1.0)

@@ -76,12 +76,8 @@ class Problem:
         c = self.nonlocal_constraints[0]
         h, h1, h2 = self.jet(coef)
         h = np.maximum(h, 0.0)
-        kin = kinematic(self.geom, h, h1, h2)
-        x, aux = c.response.states(self.geom.s, h, h1, kin, want=False)
-        from .response import _interval_times
-
-        dt, _ = _interval_times(self.geom.s, h, h1, True, True)
-        return x, np.concatenate([[0.0], np.cumsum(dt)])
+        x, aux = c.response.states(self.geom.s, h, h1, kinematic(self.geom, h, h1, h2))
+        return x, np.concatenate([[0.0], np.cumsum(aux[0])])
 
     def ratios(self, coef) -> list[Ratios]:
         h, h1, h2 = self.jet(coef)

@@ -272,17 +272,14 @@ class Response:
     def _inputs(self, kin):
         """Mode inputs u and du/dt as Local (n, M): acceleration and jerk (type 2), or
         velocity and acceleration (type 1), of each mode's axis."""
-        ax, order = self.sys.axis, self.sys.order
-        out = []
-        for lo_tup, hi_tup in ((kin.a, kin.j), (kin.v, kin.a)):
-            out.append((lo_tup, hi_tup))
-        (a, j), (v, a2) = out
-        u = [np.where(order == 2, a[m][:, ax], v[m][:, ax]) for m in range(4)]
-        du = [np.where(order == 2, j[m][:, ax], a2[m][:, ax]) for m in range(4)]
+        ax, two = self.sys.axis, self.sys.order == 2
+        u = [np.where(two, kin.a[m][:, ax], kin.v[m][:, ax]) for m in range(4)]
+        du = [np.where(two, kin.j[m][:, ax], kin.a[m][:, ax]) for m in range(4)]
         return Local(*u), Local(*du)
 
     def states(self, s, h, h1, kin, x0=None, at_start=True, at_end=True, want=False):
-        """Modal states at every grid point (n, M), and what the sensitivities need."""
+        """Modal states at every grid point (n, M), and the intervals' durations (first item
+        of the second result) with, if ``want``, all that :meth:`sensitivities` needs."""
         p = self.sys.p
         dt, dparts = _interval_times(s, h, h1, at_start, at_end)
         u, du = self._inputs(kin)
@@ -293,7 +290,7 @@ class Response:
         beta = D * (W[0] * u.val[a] + W[1] * u.val[b]) + D * D * (W[2] * du.val[a] + W[3] * du.val[b])
         x = linear_scan(z, beta, x0)
         if not want:
-            return x, None
+            return x, (dt,)
         # d beta / d dt (through z = p dt and the explicit dt factors) plus d(e^z) x / d dt
         dbeta_ddt = ((W[0] * u.val[a] + W[1] * u.val[b]) + D * p * (dW[0] * u.val[a] + dW[1] * u.val[b])
                      + 2 * D * (W[2] * du.val[a] + W[3] * du.val[b])
