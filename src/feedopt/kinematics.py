@@ -534,7 +534,12 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
         return o[0] ** 2 + o[1] ** 2
 
     # -- pole events: local minima of the tilt that reach the pole
-    cand = np.flatnonzero((r[1:-1] <= r[:-2]) & (r[1:-1] <= r[2:]) & (r[1:-1] < 0.2)) + 1
+    # (a constant tilt, as in 3+2 work, is no minimum: the candidates must dip below a
+    # neighbour, or lie on the pole already; and the grid, 1/20 mm, brackets a crossing
+    # within |dr/ds| / 40 of the pole, so 0.05 leaves room for 2 rad/mm)
+    mid, lo_n, hi_n = r[1:-1], r[:-2], r[2:]
+    dip = (mid <= lo_n) & (mid <= hi_n) & ((mid < np.maximum(lo_n, hi_n)) | (mid < thr))
+    cand = np.flatnonzero(dip & (mid < 0.05)) + 1
     poles = []
     for i in cand:
         sm, rm = s[i], r[i]
