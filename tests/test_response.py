@@ -125,12 +125,15 @@ def test_window_sensitivities_against_finite_differences(blade_problem):
     coef = coef * (1 + 0.1 * rng.standard_normal(coef.size))
     coef[0] = coef[-1] = 0.0
     assert prob.nonlocal_constraints
-    for lo in (0, prob.n_coef // 2):
+    # the first window, one inside, and the last (its end carries the overshoot after the stop)
+    for lo in (0, prob.n_coef // 2, prob.n_coef - 60):
         hi = min(lo + 60, prob.n_coef)
         win = opt._Window(prob, lo, hi, coef)
         rs = [r for r in win.ratios(coef, jac=True) if r.jac is not None]
         assert {r.names[0] for r in rs} == {"contour_position", "contour_orientation"}
-        for c in (1, 17, 40):
+        if hi == prob.n_coef:
+            assert win.at_end
+        for c in (1, 17, 40, 58):
             d = 1e-6 * coef[lo + c]
             cp, cm = coef.copy(), coef.copy()
             cp[lo + c] += d

@@ -181,18 +181,18 @@ def _weights(z: np.ndarray):
 def linear_scan(pdt: np.ndarray, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
     r"""States of :math:`x_{l+1} = e^{pΔ_l} x_l + b_l`, l = 0..n-1, as (n + 1, ...).
 
-    ``pdt`` (n, M) holds :math:`p Δ_l`; ``b`` (n, ..., M) broadcasts against it over the
-    middle axes. Vectorised: within chunks of bounded decay,
+    ``pdt`` (n, M) holds :math:`p Δ_l` (or has b's shape, for a step per column); ``b``
+    (n, ..., M) broadcasts against it over the middle axes. Vectorised: within chunks of bounded decay,
     :math:`x_i = E_i (x_c + \sum_{l<i} b_l / E_{l+1})` with :math:`E_i = e^{\sum_{l<i} pΔ_l}`.
     """
     n = pdt.shape[0]
     mid = b.ndim - 2
-    P = pdt.reshape((n,) + (1,) * mid + (pdt.shape[1],))
+    P = pdt if pdt.ndim == b.ndim else pdt.reshape((n,) + (1,) * mid + (pdt.shape[1],))
     out = np.empty((n + 1,) + b.shape[1:], dtype=np.result_type(pdt, b))
     out[0] = 0.0 if x0 is None else x0
     if n == 0:
         return out
-    decay = np.max(np.abs(pdt.real), axis=1)
+    decay = np.max(np.abs(P.real).reshape(n, -1), axis=1)
     cum = np.concatenate([[0.0], np.cumsum(decay)])
     a = 0
     while a < n:
@@ -328,8 +328,20 @@ class Response:
                     c = c + dbeta_ddt * dparts[key][:, None]
                 per.append(c)
             coefs.append((sl, per))
-        F = np.zeros((n - 1, nw, M), dtype=self.sys.p.dtype)
-        cols_local = np.arange(B0.shape[1])
+        # A control point forces the states only over the intervals next to the grid rows
+        # whose band holds it; past them its sensitivity just decays, mode by mode. So the
+        # scan runs per column over that stretch alone (length Lmax), and the decay after it
+        # is a product of exponentials (one small matmul per block of rows).
+        width = B0.shape[1]
+        cols_local = np.arange(width)
+        cid = np.arange(nw) + lo
+        first_row = np.searchsorted(start, cid - (width - 1), side="left")
+        last_row = np.searchsorted(start, cid, side="right") - 1
+        l0 = np.clip(first_row - 1, 0, n - 2)
+        l1 = np.clip(last_row, 0, n - 2)
+        Lmax = max(int(np.max(l1 - l0)) + 1, 1)
+        dtype = self.sys.p.dtype
+        Floc = np.zeros((Lmax, nw, M), dtype=dtype)
         for sl, (ch, ch1, ch2) in coefs:
             st = start[sl]
             # (n-1, 6, M): each band column's weight on this interval's forcing
@@ -337,10 +349,41 @@ class Response:
                    + ch2[:, None, :] * B2[sl][:, :, None])
             cols = st[:, None] + cols_local[None, :] - lo
             ok = (cols >= 0) & (cols < nw)
-            rows = np.broadcast_to(np.arange(n - 1)[:, None], cols.shape)
-            np.add.at(F, (rows[ok], cols[ok]), val[ok])
-        S = linear_scan(z, F)
-        dE = (S @ self.sys.R).real
+            j = np.arange(n - 1)[:, None] - l0[np.clip(cols, 0, nw - 1)]
+            np.add.at(Floc, (j[ok], cols[ok]), val[ok])
+        jj = np.arange(Lmax)
+        lidx = l0[None, :] + jj[:, None]                     # (Lmax, nw) interval of each step
+        inside = lidx <= n - 2
+        zloc = np.where(inside[:, :, None], z[np.minimum(lidx, n - 2)], 0.0)
+        Sloc = linear_scan(zloc, Floc)                       # rows l0 .. l0 + Lmax
+        R = self.sys.R
+        dE = np.zeros((n, nw, self.sys.n_axes))
+        rows = l0[None, :] + np.arange(1, Lmax + 1)[:, None]
+        ok = rows <= n - 1
+        cols = np.broadcast_to(np.arange(nw)[None, :], rows.shape)
+        dE[rows[ok], cols[ok]] = (Sloc[1:][ok] @ R).real
+        # the decay after each column's stretch: S_i = exp(P_i - P_e) S_e, P the cumulative z
+        P = np.concatenate([np.zeros((1, M), dtype=z.dtype), np.cumsum(z, axis=0)])
+        e_row = l0 + Lmax
+        S_e = Sloc[-1]                                       # (nw, M) at row e_row
+        decay = np.concatenate([[0.0], np.cumsum(np.max(np.abs(z.real), axis=1))])
+        r0 = int(min(e_row.min(), n))
+        k = self.sys.n_axes
+        while r0 < n:
+            r1 = int(min(max(np.searchsorted(decay, decay[r0] + 300.0, side="right") - 1, r0 + 1), n))
+            A = np.exp(P[r0:r1] - P[r0])[:, :, None] * R[None, :, :]           # (b, M, k)
+            ex = P[r0][None, :] - P[np.minimum(e_row, n - 1)]
+            Bm = np.exp(np.minimum(ex.real, 700.0) + 1j * ex.imag if np.iscomplexobj(ex) else
+                        np.minimum(ex, 700.0)) * S_e                               # (nw, M)
+            blk = (A.transpose(0, 2, 1).reshape(-1, M) @ Bm.T).real.reshape(r1 - r0, k, nw)
+            use = np.arange(r0, r1)[:, None] > e_row[None, :]
+            dE[r0:r1] = np.where(use[:, :, None], blk.transpose(0, 2, 1), dE[r0:r1])
+            r0 = r1
+        # the final state's sensitivity (for the overshoot after the stop)
+        jn = (n - 1) - l0
+        local_end = jn <= Lmax
+        S_last = np.where(local_end[:, None], Sloc[np.minimum(jn, Lmax), np.arange(nw)],
+                          np.exp(P[n - 1][None, :] - P[np.minimum(e_row, n - 1)]) * S_e)
         if self.sys.series.any():
             K = self.sys.K
             ser = [K[:, 0] * kin.v[m] + K[:, 1] * kin.a[m] + K[:, 2] * kin.j[m] for m in (1, 2, 3)]
@@ -352,7 +395,7 @@ class Response:
             rows = np.broadcast_to(np.arange(n)[:, None], cols.shape)
             np.add.at(Ds, (rows[ok], cols[ok]), val[ok])
             dE = np.where(self.sys.series[None, None, :], Ds, dE)
-        self.last_state_sensitivity = S[-1]
+        self.last_state_sensitivity = S_last
         return dE
 
     def tail(self, x_end: np.ndarray, dq_end: np.ndarray, S_end: np.ndarray | None = None):
