@@ -244,6 +244,24 @@ def test_gcode_keeps_its_tape_marks_and_m2(tmp_path):
     assert lines[-3:] == ["M5", "M30", "%"] and lines[0] == "%"
 
 
+def test_program_end_on_a_move_block_comes_after_the_move(tmp_path):
+    # "G1 X0 Y10 M30": the control runs the move, then ends the program; so must the output
+    src = tmp_path / "endmove.ngc"
+    src.write_text("G21 G90 G94\nG0 X0 Y0 Z0\nG1 X10 F600\nX10 Y10\nG1 X0 Y10 M30\n")
+    lines = _nc_lines(tmp_path, src, XY, "--corner-angle", "100")
+    end = lines.index("M30")
+    assert lines.count("M30") == 1 and end == len(lines) - 1
+    moves = [i for i, ln in enumerate(lines) if re.search(r"\bX-?[\d.]", ln)]
+    assert max(moves) < end
+    # feedopt reads its own output back: the end stands after every point
+    from feedopt.io.gcode import read_gcode
+
+    back = read_gcode(tmp_path / "o" / "endmove.nc")
+    ends = [st for st in back.statements if st.text == "M30"]
+    assert len(ends) == 1 and ends[0].index == len(back)
+    assert back.P_mm[-1].tolist() == pytest.approx([0.0, 10.0, 0.0], abs=1e-3)
+
+
 @pytest.mark.parametrize("choice,tail", [("M30", ["M5", "M30 (end)", "%"]), ("m2", ["M5", "M2 (end)", "%"]),
                                          ("none", ["M5", "(end)", "%"])])
 def test_program_end_option_changes_the_end(tmp_path, choice, tail):

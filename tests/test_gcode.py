@@ -86,6 +86,23 @@ def test_statements_and_their_places(tmp_path):
     assert tp.line.tolist() == [5, 6]
 
 
+def test_end_of_block_m_codes_stand_after_their_move(tmp_path):
+    # M0 M1 M2 M30 M60 M5 M9 act after the block's motion; M3 M4 M7 M8, S and T before it
+    tp = read(tmp_path, """
+        G0 X0 Y0 Z0
+        G1 X10 F100 S2000 M3 M8
+        G1 Y10 M5 M9
+        G2 X0 Y0 I-5 J-5 M0
+        G1 X0 Y10 M30
+        """)
+    got = [(s.index, s.line, s.text) for s in tp.statements]
+    n = len(tp)
+    arc_end = n - 1  # the arc's points end at the point before the last move
+    assert got == [(1, 2, "S2000 M3 M8"), (3, 3, "M5 M9"), (arc_end, 4, "M0"), (n, 5, "M30")]
+    np.testing.assert_allclose(tp.P_mm[-1], [0, 10, 0])
+    assert tp.line[-1] == 5
+
+
 def test_lines_after_program_end_are_kept_verbatim(tmp_path):
     tp = read(tmp_path, """
         G0 X0 Y0 Z0

@@ -99,6 +99,10 @@ _PLANE_NAME = {170: "G17 (XY)", 180: "G18 (ZX)", 190: "G19 (YZ)"}
 _TCP_ON_G = frozenset({434, 435, 2340})
 _TCP_OFF_G = frozenset({430, 431, 440, 490})
 _PROGRAM_END_M = frozenset({2, 30})
+#: M codes that act at the end of their block, after its motion (program stop and end, pallet
+#: change end, spindle stop, coolant off): on a motion block their statement stands after the
+#: block's point(s). M3/M4/M7/M8 and the rest act before the motion and stay before it.
+_AFTER_MOTION_M = frozenset({0.0, 1.0, 2.0, 30.0, 60.0, 5.0, 9.0})
 
 _WORD = re.compile(r"([A-Za-z])[ \t]*([-+0-9.]*)")
 _NONFINITE = re.compile(r"[ \t]*([-+]?(?:nan|inf(?:inity)?))(?![a-z])", re.IGNORECASE)
@@ -475,18 +479,30 @@ class _Interpreter:
     def verbatim(self, b: _Block) -> None:
         self.statement(b.line, b.raw)
 
-    def stripped(self, b: _Block, extra: frozenset = frozenset()) -> None:
-        """Statement of the block with its motion words removed, spacing normalised."""
-        kept = []
+    def stripped(self, b: _Block, extra: frozenset = frozenset(), split_after: bool = False
+                 ) -> str | None:
+        """Statement of the block with its motion words removed, spacing normalised.
+
+        With ``split_after`` (a motion block), M codes that act after the motion
+        (:data:`_AFTER_MOTION_M`: M0 M1 M2 M30 M60 M5 M9) are left out of the statement and
+        returned as a second one, which the caller records after the block's points (a
+        ``G1 X0 Y10 M30`` ends the program after its move, as the control runs it).
+        """
+        kept, after = [], []
         for kind, tok in b.items:
             if kind == "w":
                 if tok[0] in _MOTION_LETTERS or tok[0] in extra:
                     continue
                 if tok[0] == "G" and _g_key(tok[1:], self.path, b.line) in _MOTION_G:
                     continue
+                if (split_after and tok[0] == "M"
+                        and parse_float(tok[1:], self.path, b.line, f"word {tok}") in _AFTER_MOTION_M):
+                    after.append(tok)
+                    continue
             kept.append(tok)
         if kept:
             self.statement(b.line, ("/" if b.delete else "") + " ".join(kept))
+        return (("/" if b.delete else "") + " ".join(after)) if after else None
 
     # -- per block -------------------------------------------------------------------------
     def block(self, b: _Block) -> None:
@@ -740,9 +756,10 @@ class _Interpreter:
         if not self.known():
             self.verbatim(b)
             return
-        self.stripped(b)
+        after = self.stripped(b, split_after=True)
         self.add_points([self.current()], FEED if feed_move else RAPID, feed, inv, math.nan,
                         b.line)
+        self.statement(b.line, after)
 
     def arc(self, b: _Block) -> None:
         cw = self.motion == 20
@@ -761,10 +778,11 @@ class _Interpreter:
         turns = self.arc_turns(b)
         pts, length = linearise_arc(start, end, centre, self.plane, cw, turns, self.tol,
                                     self.path, b.line, inch=self.inch)
-        self.stripped(b, extra=frozenset("P"))
+        after = self.stripped(b, extra=frozenset("P"), split_after=True)
         rot = [self.pos[a] for a in self.rot_names]
         q = np.column_stack([pts, np.broadcast_to(rot, (len(pts), len(rot)))]) if rot else pts
         self.add_points(q.tolist(), FEED, feed, inv, length, b.line)
+        self.statement(b.line, after)
 
     def arc_centre(self, b: _Block, start, end, cw: bool) -> np.ndarray:
         u, v, w = _PLANES[self.plane]
