@@ -418,7 +418,6 @@ def test_truncated_continuation(tmp_path):
     (["TLAXIS/0,0", "GOTO/0,0,0"], 1, "TLAXIS: expected i,j,k"),
     (["GOTO/0,0,0", "TLON,GOFWD/(CIRCLE/0,0,0,5),ON,(LINE/1,2,3,4,5,6)"], 2, "contouring"),
     (["GOTO/0,0,0", "GOTO/0,0,0"], 1, "fewer than two distinct"),
-    (["GOTO/0,0,0,0,0,1", "FEDRAT/100", "GOTO/0,0,0,1,0,0"], 3, "orientation-only feed move"),
 ])
 def test_other_bad_input(tmp_path, lines, line, text):
     assert_error(tmp_path, line, lines, text)

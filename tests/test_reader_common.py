@@ -1,5 +1,6 @@
 """Hostile files, the same for every reader: empty, binary, absurd lines, too few points."""
 import math
+from pathlib import Path
 import time
 
 import numpy as np
@@ -95,8 +96,7 @@ def test_builder_duplicates_and_swivel():
     b = PointBuilder("t.csv", "csv")
     b.add_point((0, 0, 0), (0, 0, 1), FEED, 100.0, 2)
     b.add_point((0, 0, 0), (0, 0.6, 0.8), FEED, 100.0, 3)
-    with pytest.raises(InputError, match=r"t.csv:3: orientation-only feed move"):
-        b.build()
+    assert len(b.build()) == 2  # an orientation-only feed move is kept (rotary.py times it)
     b = PointBuilder("t.csv", "csv")  # a swivel as a rapid is fine
     b.add_point((0, 0, 0), (0, 0, 1), FEED, 100.0, 2)
     b.add_point((0, 0, 0), (0, 0.6, 0.8), RAPID, np.nan, 3)
@@ -141,15 +141,27 @@ def test_noise_duplicates_compare_with_the_last_kept_point():
     assert "dropped 3 consecutive duplicate points" in tp.warnings[0]
 
 
-def test_real_orientation_only_move_is_still_refused():
-    """Tip fixed, tool axis turning by more than the noise (1e-6 rad): today's error stays."""
+def test_real_orientation_only_move_is_kept_not_dropped():
+    """Tip fixed, tool axis turning by more than the noise (1e-6 rad): a move, not a duplicate
+    (five-axis machines run it as a rotary move; machines without rotaries refuse it, below)."""
     b = PointBuilder("t.csv", "csv")
     b.add_point((0, 0, 0), (0, 0, 1), FEED, 100.0, 2)
     b.add_point((1, 0, 0), (0, 0, 1), FEED, 100.0, 3)
     t = 5e-6  # rad, five times the noise
     b.add_point((1, 0, 0), (0, math.sin(t), math.cos(t)), FEED, 100.0, 4)
-    with pytest.raises(InputError, match=r"t.csv:4: orientation-only feed move"):
-        b.build()
+    tp = b.build()
+    assert len(tp) == 3 and not tp.warnings
+
+
+def test_orientation_only_move_is_refused_without_rotary_axes(tmp_path):
+    from feedopt.pipeline import fit_segments, load
+
+    root = Path(__file__).resolve().parents[1]
+    p = tmp_path / "t.csv"
+    p.write_text("x,y,z,i,j,k\n0,0,0,0,0,1\n1,0,0,0,0,1\n1,0,0,0,0.6,0.8\n2,0,0,0,0.6,0.8\n")
+    tp, m = load(p, root / "configs" / "thesis-2axis.yaml")
+    with pytest.raises(InputError, match=r"t.csv:4: orientation-only feed move.*no rotary axes"):
+        fit_segments(tp, m)
 
 
 def test_machine_axes_turning_at_a_still_pose_are_not_duplicates():

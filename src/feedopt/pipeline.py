@@ -75,14 +75,55 @@ def _rotary_reference(tp: Toolpath, machine: Machine, index: int) -> float | Non
     return float(tp.axes[index, names.index(c)]) if c in names else None
 
 
-def split_segments(tp: Toolpath, corner_angle_deg: float = DEFAULT_CORNER_DEG) -> list[slice]:
-    """Cutting segments, split further at sharp corners (the pieces share the corner point)."""
+def orientation_only_steps(tp: Toolpath) -> np.ndarray:
+    """Points i whose feed move from point i - 1 turns the tool axis about a still tip (tip
+    within DUP_TOL_MM, axis turning by more than DUP_TOL_RAD): an orientation-only move."""
+    from .io.common import DUP_TOL_MM, DUP_TOL_RAD
+
+    if len(tp) < 2 or not tp.has_orientation:
+        return np.zeros(0, dtype=int)
+    dP = np.linalg.norm(np.diff(tp.P_mm, axis=0), axis=1)
+    dO = np.arccos(np.clip(np.einsum("ij,ij->i", tp.O[1:], tp.O[:-1]), -1.0, 1.0))
+    return np.flatnonzero((dP <= DUP_TOL_MM) & (dO > DUP_TOL_RAD) & (tp.move[1:] == FEED)) + 1
+
+
+def split_spans(tp: Toolpath, corner_angle_deg: float = DEFAULT_CORNER_DEG) -> list[tuple[slice, bool]]:
+    """Cutting segments, split at sharp corners and around orientation-only moves (the pieces
+    share their end points); each with whether it is an orientation-only (rotary) move."""
+    swivel = np.zeros(len(tp), dtype=bool)
+    swivel[orientation_only_steps(tp)] = True
     out = []
     for sl in tp.segments():
-        cuts = corner_indices(tp.P_mm[sl], math.radians(corner_angle_deg)) + sl.start
-        edges = [sl.start, *cuts.tolist(), sl.stop - 1]
-        out += [slice(a, b + 1) for a, b in zip(edges[:-1], edges[1:])]
+        # runs of orientation-only steps: the rotary move a-1..b stands on its own
+        pieces, a = [], sl.start
+        k = sl.start + 1
+        while k < sl.stop:
+            if swivel[k]:
+                b = k
+                while b + 1 < sl.stop and swivel[b + 1]:
+                    b += 1
+                if k - 1 > a:
+                    pieces.append((slice(a, k), False))
+                pieces.append((slice(k - 1, b + 1), True))
+                a, k = b, b + 1
+            else:
+                k += 1
+        if sl.stop - 1 > a:
+            pieces.append((slice(a, sl.stop), False))
+        for piece, rot in pieces:
+            if rot:
+                out.append((piece, True))
+                continue
+            cuts = corner_indices(tp.P_mm[piece], math.radians(corner_angle_deg)) + piece.start
+            edges = [piece.start, *cuts.tolist(), piece.stop - 1]
+            out += [(slice(a0, b0 + 1), False) for a0, b0 in zip(edges[:-1], edges[1:])]
     return out
+
+
+def split_segments(tp: Toolpath, corner_angle_deg: float = DEFAULT_CORNER_DEG) -> list[slice]:
+    """Cutting segments, split further at sharp corners (the pieces share the corner point)
+    and around orientation-only moves (which :func:`split_spans` names)."""
+    return [sl for sl, rot in split_spans(tp, corner_angle_deg) if not rot]
 
 
 def fit_segments(tp: Toolpath, machine: Machine, smoothing_mm: float | None = None,
@@ -90,7 +131,26 @@ def fit_segments(tp: Toolpath, machine: Machine, smoothing_mm: float | None = No
     """Fit splines to every cutting segment and map its CL points to machine axes."""
     segs = []
     c_prev = sign_prev = stop_prev = None
-    for sl in split_segments(tp, corner_angle_deg):
+    swivels = orientation_only_steps(tp)
+    if swivels.size and not machine.kinematics.five_axis:
+        k = int(swivels[0])
+        P = tp.P_mm[k]
+        dO = math.degrees(math.acos(min(1.0, max(-1.0, float(tp.O[k] @ tp.O[k - 1])))))
+        raise InputError(tp.source, int(tp.line[k]), "orientation-only feed move: the tooltip stays at "
+                         f"({P[0]:g}, {P[1]:g}, {P[2]:g}) while the tool axis turns {dO:.3g} deg, and "
+                         f"machine {machine.name} ({machine.kinematics.kind}) has no rotary axes to turn "
+                         "it. Program it as a rapid or add tip motion")
+    for sl, rot in split_spans(tp, corner_angle_deg):
+        if rot:
+            from .rotary import rotary_segment
+
+            c_ref = _rotary_reference(tp, machine, sl.start)
+            rs = rotary_segment(machine.kinematics, tp.P_mm[sl.start], tp.O[sl], sl,
+                                c_ref if c_ref is not None else c_prev, sign_prev)
+            segs.append(rs)
+            c_prev, stop_prev = float(rs.q_cl[-1, 4]), sl.stop
+            sign_prev = rs.kin.tilt_sign
+            continue
         P = tp.P_mm[sl]
         O = tp.O[sl] if (tp.has_orientation and machine.kinematics.five_axis) else None
         path = fit_path(P, O, smoothing_mm=smoothing_mm)
@@ -177,6 +237,8 @@ def inspect_report(tp: Toolpath, machine: Machine, corner_angle_deg: float = DEF
     rho_min, where = math.inf, None
     dev = max(sg.deviation_mm for sg in segs)
     for sg in segs:
+        if getattr(sg, "rotary", False):
+            continue
         s = np.linspace(0.0, sg.path.length_mm, max(200, 20 * (sg.points.stop - sg.points.start)))
         rho = sg.path.radius_of_curvature(s)
         k = int(np.argmin(rho))
@@ -277,6 +339,11 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunO
     """Schedule every cutting segment on its own, from rest to rest."""
     out = []
     for sg in segs:
+        if getattr(sg, "rotary", False):
+            from .rotary import schedule_rotary
+
+            out.append(schedule_rotary(sg, machine))
+            continue
         prog = tp.feed_mm_min[sg.points][1:]
         out.append(schedule_segment(sg, machine, prog, optimized=opts.schedule == "optimized",
                                     spacing_mm=opts.knot_spacing_mm,
@@ -345,13 +412,16 @@ def build_events(tp: Toolpath, machine: Machine, q_all: np.ndarray, segs: list[S
                     chord = new
                 dt = float(bl.t_edges[b + 1] - bl.t_edges[b])
                 length = float(bl.s_edges[b + 1] - bl.s_edges[b])
-                if inverse_time:
+                # an orientation-only move has no tooltip feed: inverse time in any feed mode
+                rot = bool(getattr(sg, "rotary", False))
+                if inverse_time or rot:
                     F = 60.0 / max(dt, 1e-12)
                     if F > opts.max_inverse_time:
                         F, clamped = opts.max_inverse_time, clamped + 1
                 else:
                     F = length * 60.0 / max(dt, 1e-12)
-                events.append(Event("feed", values=values(bl.P_end[b], bl.q_end[b]), feed=F))
+                events.append(Event("feed", values=values(bl.P_end[b], bl.q_end[b]), feed=F,
+                                    inverse_time=True if rot else None))
             i = sg.points.stop - 1
             k = seg_start.get(i)
         i += 1
@@ -381,8 +451,12 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
     bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
-    blocks = [plan_blocks(sc, machine, tp.line[sg.points], bopts) for sc, sg in zip(scheds, segs)]
-    reports = [block_report(sc, bl) for sc, bl in zip(scheds, blocks)]
+    from .rotary import plan_rotary_blocks, rotary_report
+
+    blocks = [(plan_rotary_blocks if getattr(sc, "rotary", False) else plan_blocks)(
+        sc, machine, tp.line[sg.points], bopts) for sc, sg in zip(scheds, segs)]
+    reports = [rotary_report(sc, bl, machine) if getattr(sc, "rotary", False) else block_report(sc, bl)
+               for sc, bl in zip(scheds, blocks)]
     flip_warnings = _flip_warnings(machine, segs, blocks)
     events, clamped = build_events(tp, machine, q_all, segs, blocks, tcp_out, inverse_time, opts)
 
@@ -395,6 +469,9 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
         n_programmed, n_moves = n_programmed + int(given.sum()), n_moves + given.size
         prog = np.where(given, prog, machine.tangential.vmax * 60.0)
         programmed_s += float(np.sum(np.diff(sg.path.s_cl_mm) / (prog / 60.0)))
+    # an orientation-only move has no tooltip length for a feed to time: it counts at its own
+    # (rotary-limited) duration in the reference too
+    programmed_s += float(sum(sc.duration_s for sc in scheds if getattr(sc, "rotary", False)))
     # what cycle_time_programmed_s is the time of: moves without a programmed feed count at
     # the tangential feed limit
     reference = ("programmed_feed" if n_programmed == n_moves else

@@ -208,7 +208,16 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         ori, ori_over = closest_orientation(path, O_act, split_ends=True)
     else:
         ori = ori_over = np.zeros(t.size)
-    # drive signals of the sampled commands, by finite differences at the servo period
+    ratios, drive_s, per_sample = drive_ratios(machine, q_cmd, s_cmd)
+    return Simulation(t, s_hold, s_ref, contour, ori, overshoot, ratios, q_hold, q_act, drive_s, per_sample,
+                      ori_over)
+
+
+def drive_ratios(machine: Machine, q_cmd: np.ndarray, s_cmd: np.ndarray):
+    """Drive signals of sampled commands, by finite differences at the servo period: per kind
+    the largest ratio of each axis, the arc length each sample's ratios belong to, and the
+    largest ratio per sample."""
+    dt = machine.servo_period_s
     ratios = {}
     qc = q_cmd[:-1]  # the last sample sits at the exact end time, off the period grid
     per_sample = np.zeros(max(qc.shape[0] - 3, 1))
@@ -223,5 +232,4 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             ratios[name] = np.zeros(qc.shape[1])
     # the sample a difference of order 3 is centred on
     drive_s = s_cmd[1: 1 + per_sample.size] if s_cmd.size > 1 else s_cmd[:1]
-    return Simulation(t, s_hold, s_ref, contour, ori, overshoot, ratios, q_hold, q_act, drive_s, per_sample,
-                      ori_over)
+    return ratios, drive_s, per_sample

@@ -86,16 +86,27 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
     fid_max, fid_sq, fid_n, fid_where = 0.0, 0.0, 0, None
     s_off = 0.0
     for sc in schedules:
-        sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+        if getattr(sc, "rotary", False):
+            # an orientation-only move (rotary.py): its own commanded q(t), no optimizer grid
+            from .rotary import rotary_limit_ratios, simulate_rotary
+
+            sim = simulate_rotary(machine, sc)
+            fn, tn = free_time(rotary_limit_ratios(sim, sc, machine))
+            rp.append(np.zeros(1))
+            ro.append(np.zeros(1))
+            rd.append(np.zeros(1))
+        else:
+            sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+            cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
+            fn, tn = free_time(limit_ratios(sim, sc.law, machine, cap))
+            g = sc.problem.geom.s
+            rp.append(_grid_max(g, sim.s_ref, sim.contour_mm / machine.contour_position_mm))
+            lim_o = machine.contour_orientation_rad
+            ro.append(_grid_max(g, sim.s_ref, sim.orientation_rad / lim_o) if np.isfinite(lim_o)
+                      else np.zeros(g.size))
+            rd.append(_grid_max(g, sim.drive_s, sim.drive_samples))
         sims.append(sim)
-        cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
-        fn, tn = free_time(limit_ratios(sim, sc.law, machine, cap))
         free_n, total_n = free_n + fn, total_n + tn
-        g = sc.problem.geom.s
-        rp.append(_grid_max(g, sim.s_ref, sim.contour_mm / machine.contour_position_mm))
-        lim_o = machine.contour_orientation_rad
-        ro.append(_grid_max(g, sim.s_ref, sim.orientation_rad / lim_o) if np.isfinite(lim_o) else np.zeros(g.size))
-        rd.append(_grid_max(g, sim.drive_s, sim.drive_samples))
         worst["position"] = max(worst["position"], float(sim.contour_mm.max()))
         worst["orientation"] = max(worst["orientation"], float(sim.orientation_rad.max()))
         worst["overshoot"] = max(worst["overshoot"], float(sim.overshoot_mm.max()))
@@ -106,7 +117,7 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
             drive[k] = max(drive[k], float(np.max(v)))
         # model fidelity: predicted (analytic) against simulated contour error along the path
         pred = sc.predictions().get("contour_position")
-        if pred is not None:
+        if pred is not None and not getattr(sc, "rotary", False):
             pred_mm = pred * machine.contour_position_mm
             sim_grid = rp[-1] * machine.contour_position_mm
             hit = sim_grid > 0
@@ -146,13 +157,17 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
 
 def _snapshot(scheds: list) -> list:
     return [(sc.feed.coef.copy() if sc.feed is not None else None, sc.problem.geom.scale_position.copy(),
-             sc.problem.geom.scale_orientation.copy(), sc.problem.geom.scale_drive.copy()) for sc in scheds]
+             sc.problem.geom.scale_orientation.copy(), sc.problem.geom.scale_drive.copy())
+            if sc.problem is not None else None for sc in scheds]
 
 
 def _restore_snapshot(scheds: list, snap: list) -> None:
     from .feed import FeedSpline
 
-    for sc, (coef, sp, so, sd) in zip(scheds, snap):
+    for sc, saved in zip(scheds, snap):
+        if saved is None:   # a rotary move: nothing the guarantee loop changes
+            continue
+        coef, sp, so, sd = saved
         g = sc.problem.geom
         g.scale_position[:], g.scale_orientation[:], g.scale_drive[:] = sp, so, sd
         if coef is not None:

@@ -204,15 +204,9 @@ class PointBuilder:
                              "(check the number and its unit)")
 
         dup, still_tip, same_axis, dO = _noise_duplicates(P, O, axes)
-        # Orientation-only feed moves (tip fixed while the tool axis turns) have no tooltip arc
-        # length to parametrise by; rapids may do it freely.
-        swivel = still_tip & ~same_axis & (move[1:] == FEED)
-        if swivel.any():
-            k = int(np.argmax(swivel)) + 1
-            raise InputError(path, int(line[k]), "orientation-only feed move: the tooltip stays at "
-                             f"({P[k, 0]:g}, {P[k, 1]:g}, {P[k, 2]:g}) while the tool axis turns "
-                             f"{np.degrees(dO[k - 1]):.3g} deg; feedopt schedules feed along tooltip "
-                             "arc length and cannot time it. Program it as a rapid or add tip motion")
+        # Orientation-only feed moves (tip fixed while the tool axis turns by more than the
+        # noise) are kept: five-axis machines run them as rotary-limited moves (rotary.py);
+        # the pipeline refuses them on machines without rotary axes (orientation_only_moves).
         keep = np.ones(len(P), dtype=bool)
         keep[1:] = ~dup
         ndup = int(dup.sum())

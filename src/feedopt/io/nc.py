@@ -40,6 +40,9 @@ class Event:
     text: str = ""
     values: dict = field(default_factory=dict)
     feed: float | None = None
+    #: a feed block's own feed mode: True writes it in G93 whatever the program's mode (an
+    #: orientation-only move has no tooltip feed); None follows the program's
+    inverse_time: bool | None = None
 
 
 _APT_MAP = (
@@ -188,7 +191,8 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
             mode = "G0"
             lines.append(" ".join(([g] if g else []) + words))
         else:
-            want = "G93" if inverse_time else "G94"
+            inv = inverse_time if ev.inverse_time is None else ev.inverse_time
+            want = "G93" if inv else "G94"
             prefix = []
             if feed_mode != want:
                 prefix.append(want)
@@ -201,7 +205,7 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
                 name, val = next(iter(ev.values.items()))
                 w = _fmt(val * scale.get(name, lin), opts.axis_precision)
                 words.append(f"{name}{w}")
-            feed = ev.feed if inverse_time else ev.feed * lin
+            feed = ev.feed if inv else ev.feed * lin
             lines.append(" ".join(prefix + words + [f"F{_fmt(feed, opts.feed_precision)}"]))
     if feed_mode == "G93":
         lines.append("G94")

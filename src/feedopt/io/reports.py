@@ -55,9 +55,14 @@ def trajectory_csv(res) -> str:
     for sc in res.schedules:
         law = sc.law
         path = sc.segment.path
-        q = kin.inverse(path.position(law.s_mm)[0], path.orientation(law.s_mm)[0], c_start=sc.segment.c_start).q
-        t = law.t_s + t_off
-        block = np.column_stack([t, law.s_mm + s_off, law.feed_mm_s, q])
+        if getattr(sc, "rotary", False):
+            # an orientation-only move: its law is in the tool-axis angle; the tip stands still
+            q = sc.axes(law.s_mm)
+            block = np.column_stack([law.t_s + t_off, np.full(law.t_s.size, s_off), np.zeros(law.t_s.size), q])
+        else:
+            q = kin.inverse(path.position(law.s_mm)[0], path.orientation(law.s_mm)[0],
+                            c_start=sc.segment.c_start).q
+            block = np.column_stack([law.t_s + t_off, law.s_mm + s_off, law.feed_mm_s, q])
         if parts:
             block = block[1:]  # the first sample repeats the previous segment's last
         parts.append(block)

@@ -1,0 +1,343 @@
+r"""Orientation-only feed moves: the tool axis turns about a still tip (rotary-limited motion).
+
+Such a move has no tooltip arc length, so it is timed in the tool-axis angle θ [rad]: along
+the great circle between two orientations, or through the CL points' orientations (a quintic
+through the unit vectors at their cumulative angles) when several consecutive points turn
+about the same tip. The machine axes q(θ) come from the inverse kinematics at the still tip,
+with dq/dθ, d²q/dθ², d³q/dθ³ from the same jets as q(s) (MODEL.md section 1 with s -> θ):
+
+    q̇ = q' θ̇,  q̈ = q'' θ̇² + q' θ̈,  q⃛ = q''' θ̇³ + 3 q'' θ̇ θ̈ + q' θ⃛.
+
+The move runs a jerk-limited S-curve in θ from rest to rest (:func:`feed.constant_feed_law`)
+whose limits (V, A, J) are the largest of the form (r V0, r² A0, r³ J0) (V0, A0, J0 from q'
+alone, r in (0, 1]) for which the worst case of the sums above stays within every axis's
+limits on a dense θ grid. Its contour error is the orientation error (the angle to the
+closest commanded tool axis) and the tip's distance from its still point.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .feed import TimeLaw, constant_feed_law
+from .path import _degree
+
+#: θ grid points over which the rotary limits are bounded
+GRID = 2001
+
+
+@dataclass(frozen=True)
+class StillPath:
+    """What a rotary move offers where a cutting segment offers its PathSpline: no length."""
+
+    s_cl_mm: np.ndarray
+    length_mm: float = 0.0
+
+
+class ToolAxisArc:
+    """Unit tool axis O(θ) of a rotary move, θ in [0, length] [rad], with its θ-jet."""
+
+    def __init__(self, O_cl: np.ndarray):
+        O = np.asarray(O_cl, dtype=float)
+        O = O / np.linalg.norm(O, axis=1, keepdims=True)
+        steps = np.arccos(np.clip(np.einsum("ij,ij->i", O[1:], O[:-1]), -1.0, 1.0))
+        self.theta_cl = np.concatenate([[0.0], np.cumsum(steps)])
+        self.length_mm = float(self.theta_cl[-1])  # (named as PathSpline's: it is θ here, rad)
+        self.O_cl = O
+        if len(O) == 2:
+            e1 = O[0]
+            e2 = O[1] - (O[1] @ e1) * e1
+            self._e = (e1, e2 / np.linalg.norm(e2))
+            self._spline = None
+        else:
+            from scipy.interpolate import make_interp_spline
+
+            self._spline = make_interp_spline(self.theta_cl, O, k=_degree(len(O)))
+
+    def orientation(self, theta) -> np.ndarray:
+        """Jet of O(θ): (4, n, 3) (normalised; exact great circle for two orientations)."""
+        t = np.clip(np.asarray(theta, dtype=float), 0.0, self.length_mm)
+        if self._spline is None:
+            e1, e2 = self._e
+            c, s = np.cos(t)[:, None], np.sin(t)[:, None]
+            v = c * e1 + s * e2
+            d = -s * e1 + c * e2
+            return np.stack([v, d, -v, -d])
+        from . import jets
+
+        return jets.normalize(np.stack([self._spline(t, k) for k in range(4)]))
+
+    def axis(self, theta) -> np.ndarray:
+        return self.orientation(np.atleast_1d(theta))[0]
+
+
+@dataclass(frozen=True)
+class RotarySegment:
+    """An orientation-only feed move: CL points ``points`` turning about the tip ``P``."""
+
+    points: slice
+    P: np.ndarray
+    arc: ToolAxisArc
+    kin: object                    # the kinematics with the branch (tilt sign) of this move
+    c_start: float | None
+    q_cl: np.ndarray
+    path: StillPath
+    deviation_mm: float = 0.0
+    deviation_line: int = 0
+    singular_lines: tuple = ()
+    rotary: bool = True
+
+    spline: object = None          # q(θ), a quintic through the inverse kinematics on a dense grid
+
+    def axes_jet(self, theta: np.ndarray) -> np.ndarray:
+        """q, dq/dθ, d²q/dθ², d³q/dθ³ at θ: (4, n, k)."""
+        th = np.clip(np.asarray(theta, dtype=float), 0.0, self.arc.length_mm)
+        return np.stack([self.spline(th, m) for m in range(4)])
+
+
+def _axes_samples(kin, P: np.ndarray, O: np.ndarray, c_start) -> np.ndarray:
+    """Inverse kinematics at the still tip for the tool axes O (a sequence), with the tilt as
+    atan2(|O_xy|, O_z), accurate to round-off at a vertical tool axis (arccos(O_z) loses half
+    the digits there, which a third derivative would magnify), and the linear axes from it."""
+    q = kin.inverse(np.broadcast_to(P, O.shape), O, c_start=c_start).q
+    if kin.five_axis:
+        q[:, 3] = kin.tilt_sign * np.arctan2(np.hypot(O[:, 0], O[:, 1]), O[:, 2])
+        rot = q[:, 3:5]
+        q[:, :3] = np.einsum("nij,j->ni", kin.rotation(rot), P) + kin._offset(rot)
+    return q
+
+
+def rotary_segment(kin, P, O_cl, points: slice, c_prev: float | None, sign_prev: int | None
+                   ) -> RotarySegment:
+    """The rotary move through ``O_cl`` about tip ``P``, on the branch the path is on."""
+    from scipy.interpolate import make_interp_spline
+
+    k = kin if sign_prev is None else replace(kin, tilt_sign=int(sign_prev))
+    arc = ToolAxisArc(O_cl)
+    P = np.asarray(P, dtype=float)
+    th = np.unique(np.concatenate([np.linspace(0.0, arc.length_mm, GRID), arc.theta_cl]))
+    q = _axes_samples(k, P, arc.orientation(th)[0], c_prev)
+    spline = make_interp_spline(th, q, k=5)
+    return RotarySegment(points, P, arc, k, c_prev, spline(arc.theta_cl),
+                         StillPath(np.zeros(len(O_cl))), spline=spline)
+
+
+@dataclass
+class RotarySchedule:
+    """The S-curve in θ of a rotary move, its limits and the axes along it."""
+
+    segment: RotarySegment
+    law: TimeLaw                   # s_mm holds θ [rad], feed_mm_s holds θ̇ [rad/s]
+    limits: tuple                  # (V, A, J) in rad/s, rad/s², rad/s³
+    binding: str                   # the axis limit that sets r (e.g. "A.jerk")
+    period_s: float = 1e-3
+    feed = None                    # not an optimised feed: the guarantee loop leaves it alone
+    problem = None
+    rotary = True
+
+    @property
+    def duration_s(self) -> float:
+        return self.law.duration_s
+
+    def time_at(self, theta) -> np.ndarray:
+        return self.law.time_at(np.asarray(theta, dtype=float))
+
+    def feed_at(self, theta) -> np.ndarray:
+        return np.zeros(np.size(theta))   # the tooltip stands still
+
+    def rate_at(self, theta) -> np.ndarray:
+        return np.interp(theta, self.law.s_mm, self.law.feed_mm_s)
+
+    def predictions(self) -> dict:
+        return {}
+
+    def axes(self, theta) -> np.ndarray:
+        """Machine axes at θ (any order)."""
+        return self.segment.axes_jet(theta)[0]
+
+
+def rotary_limits(machine, seg: RotarySegment) -> tuple[tuple[float, float, float], str]:
+    """The largest (V, A, J) = (r V0, r² A0, r³ J0) keeping every axis within its limits.
+
+    V0, A0, J0 are the limits q' alone allows; r in (0, 1] is found by bisection on the
+    worst-case chain-rule sums over a dense θ grid. Returns the limits and the binding axis
+    limit's name.
+    """
+    th = np.linspace(0.0, seg.arc.length_mm, GRID)
+    qj = seg.axes_jet(th)
+    d1, d2, d3 = (np.abs(qj[m]).max(axis=0) for m in (1, 2, 3))
+    names = [a.name for a in machine.axes]
+    lim = [machine.limit_array(f) for f in ("vmax", "amax", "jmax")]
+    with np.errstate(divide="ignore"):
+        v0 = np.where(d1 > 0, lim[0] / d1, np.inf)
+        a0 = np.where(d1 > 0, lim[1] / d1, np.inf)
+        j0 = np.where(d1 > 0, lim[2] / d1, np.inf)
+    kv, ka, kj = int(np.argmin(v0)), int(np.argmin(a0)), int(np.argmin(j0))
+    V0, A0, J0 = float(v0[kv]), float(a0[ka]), float(j0[kj])
+    if not np.isfinite(V0):
+        # no axis moves to first order (cannot happen for a real turn); crawl on the tilt axis
+        V0, A0, J0 = float(lim[0][3]), float(lim[1][3]), float(lim[2][3])
+
+    def worst(r):
+        V, A, J = r * V0, r * r * A0, r ** 3 * J0
+        g = np.stack([np.abs(qj[1]) * V / lim[0],
+                      (np.abs(qj[2]) * V * V + np.abs(qj[1]) * A) / lim[1],
+                      (np.abs(qj[3]) * V ** 3 + 3 * np.abs(qj[2]) * V * A + np.abs(qj[1]) * J) / lim[2]])
+        return g.max(axis=1)  # (3 kinds, k axes)
+
+    r = 1.0
+    if worst(1.0).max() > 1.0 + 1e-12:
+        lo, hi = 0.0, 1.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if worst(mid).max() <= 1.0 else (lo, mid)
+        r = lo
+    w = worst(r)
+    kind, axis = np.unravel_index(int(np.argmax(w)), w.shape)
+    binding = f"{names[axis]}.{('velocity', 'acceleration', 'jerk')[kind]}"
+    return (r * V0, r * r * A0, r ** 3 * J0), binding
+
+
+def schedule_rotary(seg: RotarySegment, machine) -> RotarySchedule:
+    (V, A, J), binding = rotary_limits(machine, seg)
+    law = constant_feed_law(seg.arc.length_mm, V, A, J, machine.servo_period_s)
+    return RotarySchedule(seg, law, (V, A, J), binding, machine.servo_period_s)
+
+
+# -- blocks -----------------------------------------------------------------------------------
+
+def _tip_error(sched: RotarySchedule, machine, q0, q1) -> np.ndarray:
+    """Largest distance of the tip from its still point along the linearly interpolated blocks."""
+    lam = np.array([0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875])
+    q = (q0[:, None, :] + lam[None, :, None] * (q1 - q0)[:, None, :]).reshape(-1, q0.shape[1])
+    P = machine.kinematics.forward(q)[0].reshape(q0.shape[0], lam.size, 3)
+    return np.linalg.norm(P - sched.segment.P, axis=-1).max(axis=1)
+
+
+def plan_rotary_blocks(sched: RotarySchedule, machine, cl_lines: np.ndarray, opts):
+    """G93 blocks of a rotary move: its CL chords, split where the rate θ̇ varies by more than
+    the feed tolerance or the linear interpolation of the axes leaves the still tip by more than
+    the chord tolerance (not below twice the shortest block time), merged as other blocks are."""
+    from .blocks import SegmentBlocks, _merge_short
+
+    seg = sched.segment
+    cl = seg.arc.theta_cl
+    probe = np.linspace(0.0, 1.0, 9)
+    s0, s1 = cl[:-1].copy(), cl[1:].copy()
+    added = []
+    for _ in range(14):
+        if not s0.size:
+            break
+        f = sched.rate_at((s0[:, None] + (s1 - s0)[:, None] * probe).ravel()).reshape(s0.size, probe.size)
+        fmax = f.max(axis=1)
+        bad = (fmax - f.min(axis=1)) > opts.feed_tolerance * np.maximum(fmax, 1e-12)
+        if opts.chord_tolerance_mm > 0 and not opts.tcp:
+            bad |= _tip_error(sched, machine, sched.axes(s0), sched.axes(s1)) > opts.chord_tolerance_mm
+        dt = sched.time_at(s1) - sched.time_at(s0)
+        bad &= dt > 2 * opts.min_block_time_s
+        s0, s1 = s0[bad], s1[bad]
+        mid = 0.5 * (s0 + s1)
+        added.append(mid)
+        s0, s1 = np.concatenate([s0, mid]), np.concatenate([mid, s1])
+    edges = np.unique(np.concatenate([cl] + added))
+    t = sched.time_at(edges)
+    t[0], t[-1] = 0.0, sched.duration_s
+    keep = _merge_short(t, opts.min_block_time_s)
+    edges, t = edges[keep], t[keep]
+    is_cl = np.isin(edges, cl)
+    owner = np.clip(np.searchsorted(cl, edges[1:] - 1e-12, side="left"), 1, cl_lines.size - 1)
+    q = sched.axes(edges)
+    P = np.broadcast_to(seg.P, (edges.size - 1, 3)).copy()
+    # s_edges: the tooltip does not move (zero length); the axes carry the move
+    return SegmentBlocks(np.zeros(edges.size), t, cl_lines[owner], q[1:], P, is_cl[1:], cl.size - 1, owner)
+
+
+def rotary_report(sched: RotarySchedule, blocks, machine) -> dict:
+    """Per-block figures of a rotary move from its commanded law: axis ratios by differences at
+    the servo period, predicted errors from K1..K3 (tip deviation and orientation error), and
+    the binding axis limit."""
+    law = sched.law
+    dt = machine.servo_period_s
+    q = sched.axes(law.s_mm)
+    nb = blocks.t_edges.size - 1
+    k = np.clip(np.searchsorted(blocks.t_edges, law.t_s, side="right") - 1, 0, nb - 1)
+    lim = [machine.limit_array(f) for f in ("vmax", "amax", "jmax")]
+    rep = {n: np.zeros(nb) for n in ("feed_start", "feed_min", "feed_max", "feed_end")}
+    preds = {}
+    m = max(q.shape[0] - 1, 1)   # the last sample sits at the exact end time, off the period
+    derivs = []
+    for order, kind in ((1, "velocity"), (2, "acceleration"), (3, "jerk")):
+        r = np.zeros((m, q.shape[1]))
+        if m > order:
+            d = np.diff(q[:m], order, axis=0) / dt ** order
+            r[order:order + d.shape[0]] = np.abs(d) / lim[order - 1]
+            full = np.zeros((q.shape[0], q.shape[1]))
+            full[order:order + d.shape[0]] = d
+        else:
+            full = np.zeros_like(q)
+        derivs.append(full)
+        for j, a in enumerate(machine.axes):
+            preds[f"{a.name}.{kind}"] = r[:, j]
+    # predicted tracking error of each axis (K1 q' + K2 q'' + K3 q''') and what it does to the pose
+    K = np.array([a.K for a in machine.axes])
+    e = derivs[0] * K[:, 0] + derivs[1] * K[:, 1] + derivs[2] * K[:, 2]
+    P_act, O_act = machine.kinematics.forward(q - e)
+    from .simulate import closest_orientation
+
+    pos = np.linalg.norm(P_act - sched.segment.P, axis=1)[:m]
+    ori = closest_orientation(sched.segment.arc, O_act, split_ends=True)[0][:m]
+    kk = k[:m]
+
+    def per_block(v):
+        out = np.zeros(nb)
+        np.maximum.at(out, kk, v)
+        return out
+
+    rep["contour_position_um"] = per_block(pos * 1000)
+    rep["contour_orientation_mrad"] = per_block(ori * 1000)
+    for kind in ("velocity", "acceleration", "jerk"):
+        rep[f"axis_{kind}_ratio"] = per_block(np.max(np.column_stack(
+            [preds[f"{a.name}.{kind}"] for a in machine.axes]), axis=1))
+    names = list(preds)
+    stack = np.column_stack([per_block(preds[n]) for n in names])
+    rep["binding"] = np.array(names)[np.argmax(stack, axis=1)]
+    rep["family_max"] = {n: float(preds[n].max()) for n in names}
+    rep["family_max"]["contour_position"] = float(pos.max()) / machine.contour_position_mm
+    if np.isfinite(machine.contour_orientation_rad):
+        rep["family_max"]["contour_orientation"] = float(ori.max()) / machine.contour_orientation_rad
+    return rep
+
+
+# -- simulation -------------------------------------------------------------------------------
+
+def simulate_rotary(machine, sched: RotarySchedule, tail_s: float | None = None):
+    """The rotary move's commanded q(t) through the servo loops: the tip's distance from its
+    still point is the position error, the angle to the closest commanded tool axis the
+    orientation error (its part along the turn past the final axis is end overshoot)."""
+    from .simulate import Simulation, axis_response, closest_orientation, drive_ratios, settling_time_s
+
+    dt = machine.servo_period_s
+    law = sched.law
+    q_cmd = sched.axes(law.s_mm)
+    tail = settling_time_s(machine) if tail_s is None else tail_s
+    n_tail = int(np.ceil(tail / dt))
+    t = np.concatenate([law.t_s, law.t_s[-1] + dt * np.arange(1, n_tail + 1)])
+    q_hold = np.vstack([q_cmd, np.repeat(q_cmd[-1:], n_tail, axis=0)])
+    th_hold = np.concatenate([law.s_mm, np.full(n_tail, law.s_mm[-1])])
+    q_act = axis_response(machine, q_hold, dt)
+    P_act, O_act = machine.kinematics.forward(q_act)
+    contour = np.linalg.norm(P_act - sched.segment.P, axis=1)
+    ori, over = closest_orientation(sched.segment.arc, O_act, split_ends=True)
+    ratios, drive_s, per_sample = drive_ratios(machine, q_cmd, law.s_mm)
+    zeros = np.zeros(t.size)
+    return Simulation(t, th_hold, zeros, contour, ori, zeros, ratios, q_hold, q_act, drive_s,
+                      per_sample, over)
+
+
+def rotary_limit_ratios(sim, sched: RotarySchedule, machine) -> dict:
+    """Per servo sample of the motion, the ratios of the limits that apply to a rotary move."""
+    from .verify import limit_ratios
+
+    out = limit_ratios(sim, sched.law, machine, None)
+    return {k: v for k, v in out.items() if not k.startswith("tangential")}
