@@ -116,7 +116,11 @@ def rotary_segment(kin, P, O_cl, points: slice, c_prev: float | None, sign_prev:
     k = kin if sign_prev is None else replace(kin, tilt_sign=int(sign_prev))
     arc = ToolAxisArc(O_cl)
     P = np.asarray(P, dtype=float)
-    th = np.unique(np.concatenate([np.linspace(0.0, arc.length_mm, GRID), arc.theta_cl]))
+    # the CL points' angles join the grid; grid points closer to one than a tenth of a step
+    # go (near-coincident knots would make the spline ring)
+    grid = np.linspace(0.0, arc.length_mm, GRID)
+    near = np.abs(grid[:, None] - arc.theta_cl[None, :]).min(axis=1) < 0.1 * grid[1]
+    th = np.unique(np.concatenate([grid[~near], arc.theta_cl]))
     q = _axes_samples(k, P, arc.orientation(th)[0], c_prev)
     spline = make_interp_spline(th, q, k=5)
     return RotarySegment(points, P, arc, k, c_prev, spline(arc.theta_cl),
@@ -136,9 +140,21 @@ class RotarySchedule:
     problem = None
     rotary = True
 
+    #: how much the S-curve was slowed from the rotary limits (time scale 1/slowed) to keep
+    #: the contour errors within their limits
+    slowed: float = 1.0
+
     @property
     def duration_s(self) -> float:
         return self.law.duration_s
+
+    def slow(self, factor: float) -> None:
+        """Run the S-curve ``factor`` (< 1) times as fast: (V, A, J) -> (f V, f^2 A, f^3 J)."""
+        f = float(factor)
+        V, A, J = self.limits
+        self.limits = (V * f, A * f * f, J * f ** 3)
+        self.slowed *= f
+        self.law = constant_feed_law(self.segment.arc.length_mm, *self.limits, self.period_s)
 
     def time_at(self, theta) -> np.ndarray:
         return self.law.time_at(np.asarray(theta, dtype=float))
@@ -200,9 +216,34 @@ def rotary_limits(machine, seg: RotarySegment) -> tuple[tuple[float, float, floa
 
 
 def schedule_rotary(seg: RotarySegment, machine) -> RotarySchedule:
+    """The S-curve at the rotary limits, slowed (time scaled) until the K1..K3 prediction of the
+    tip's deviation and of the orientation error is within the contour limits."""
     (V, A, J), binding = rotary_limits(machine, seg)
     law = constant_feed_law(seg.arc.length_mm, V, A, J, machine.servo_period_s)
-    return RotarySchedule(seg, law, (V, A, J), binding, machine.servo_period_s)
+    sc = RotarySchedule(seg, law, (V, A, J), binding, machine.servo_period_s)
+    for _ in range(8):
+        ratio = contour_ratio(*predicted_errors(sc, machine), machine)
+        if ratio <= 1.0:
+            break
+        sc.slow(0.97 / ratio)
+    return sc
+
+
+def contour_ratio(pos: np.ndarray, ori: np.ndarray, machine) -> float:
+    """The larger of tip deviation / position limit and orientation error / orientation limit."""
+    r = float(pos.max()) / machine.contour_position_mm if pos.size else 0.0
+    if np.isfinite(machine.contour_orientation_rad) and ori.size:
+        r = max(r, float(ori.max()) / machine.contour_orientation_rad)
+    return r
+
+
+def predicted_errors(sched: RotarySchedule, machine) -> tuple[np.ndarray, np.ndarray]:
+    """Per servo sample (settling tail included): the tip's distance from its still point and
+    the orientation error, from the loops' own response to the commanded q(t) (as the default
+    ``response`` tracking model predicts cutting segments; the K1..K3 series over-predicts a
+    turn's jerk steps many times over)."""
+    sim = simulate_rotary(machine, sched)
+    return sim.contour_mm, sim.orientation_rad
 
 
 # -- blocks -----------------------------------------------------------------------------------
@@ -255,8 +296,8 @@ def plan_rotary_blocks(sched: RotarySchedule, machine, cl_lines: np.ndarray, opt
 
 def rotary_report(sched: RotarySchedule, blocks, machine) -> dict:
     """Per-block figures of a rotary move from its commanded law: axis ratios by differences at
-    the servo period, predicted errors from K1..K3 (tip deviation and orientation error), and
-    the binding axis limit."""
+    the servo period, predicted errors from the loops' response (tip deviation and orientation
+    error; the settling tail counts for the last block), and the binding limit."""
     law = sched.law
     dt = machine.servo_period_s
     q = sched.axes(law.s_mm)
@@ -266,27 +307,21 @@ def rotary_report(sched: RotarySchedule, blocks, machine) -> dict:
     rep = {n: np.zeros(nb) for n in ("feed_start", "feed_min", "feed_max", "feed_end")}
     preds = {}
     m = max(q.shape[0] - 1, 1)   # the last sample sits at the exact end time, off the period
-    derivs = []
     for order, kind in ((1, "velocity"), (2, "acceleration"), (3, "jerk")):
         r = np.zeros((m, q.shape[1]))
         if m > order:
             d = np.diff(q[:m], order, axis=0) / dt ** order
             r[order:order + d.shape[0]] = np.abs(d) / lim[order - 1]
-            full = np.zeros((q.shape[0], q.shape[1]))
-            full[order:order + d.shape[0]] = d
-        else:
-            full = np.zeros_like(q)
-        derivs.append(full)
         for j, a in enumerate(machine.axes):
             preds[f"{a.name}.{kind}"] = r[:, j]
-    # predicted tracking error of each axis (K1 q' + K2 q'' + K3 q''') and what it does to the pose
-    K = np.array([a.K for a in machine.axes])
-    e = derivs[0] * K[:, 0] + derivs[1] * K[:, 1] + derivs[2] * K[:, 2]
-    P_act, O_act = machine.kinematics.forward(q - e)
-    from .simulate import closest_orientation
-
-    pos = np.linalg.norm(P_act - sched.segment.P, axis=1)[:m]
-    ori = closest_orientation(sched.segment.arc, O_act, split_ends=True)[0][:m]
+    pos, ori = predicted_errors(sched, machine)
+    # the servo samples of the move, each with the largest error from it to the next sample
+    # (the tail's to the last one), so every name has one value per sample
+    pos = np.concatenate([pos[:m - 1], [float(pos[m - 1:].max())]])
+    ori = np.concatenate([ori[:m - 1], [float(ori[m - 1:].max())]])
+    preds["contour_position"] = pos / machine.contour_position_mm
+    if np.isfinite(machine.contour_orientation_rad):
+        preds["contour_orientation"] = ori / machine.contour_orientation_rad
     kk = k[:m]
 
     def per_block(v):
@@ -303,9 +338,6 @@ def rotary_report(sched: RotarySchedule, blocks, machine) -> dict:
     stack = np.column_stack([per_block(preds[n]) for n in names])
     rep["binding"] = np.array(names)[np.argmax(stack, axis=1)]
     rep["family_max"] = {n: float(preds[n].max()) for n in names}
-    rep["family_max"]["contour_position"] = float(pos.max()) / machine.contour_position_mm
-    if np.isfinite(machine.contour_orientation_rad):
-        rep["family_max"]["contour_orientation"] = float(ori.max()) / machine.contour_orientation_rad
     return rep
 
 

@@ -92,9 +92,10 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
 
             sim = simulate_rotary(machine, sc)
             fn, tn = free_time(rotary_limit_ratios(sim, sc, machine))
-            rp.append(np.zeros(1))
-            ro.append(np.zeros(1))
-            rd.append(np.zeros(1))
+            lim_o = machine.contour_orientation_rad
+            rp.append(np.array([sim.contour_mm.max() / machine.contour_position_mm]))
+            ro.append(np.array([sim.orientation_rad.max() / lim_o if np.isfinite(lim_o) else 0.0]))
+            rd.append(np.array([sim.drive_samples.max()]))
         else:
             sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
             cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
@@ -158,14 +159,15 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
 def _snapshot(scheds: list) -> list:
     return [(sc.feed.coef.copy() if sc.feed is not None else None, sc.problem.geom.scale_position.copy(),
              sc.problem.geom.scale_orientation.copy(), sc.problem.geom.scale_drive.copy())
-            if sc.problem is not None else None for sc in scheds]
+            if sc.problem is not None else ("rotary", sc.limits, sc.slowed, sc.law) for sc in scheds]
 
 
 def _restore_snapshot(scheds: list, snap: list) -> None:
     from .feed import FeedSpline
 
     for sc, saved in zip(scheds, snap):
-        if saved is None:   # a rotary move: nothing the guarantee loop changes
+        if isinstance(saved[0], str):   # an orientation-only move: its S-curve as it was
+            sc.limits, sc.slowed, sc.law = saved[1:]
             continue
         coef, sp, so, sd = saved
         g = sc.problem.geom
@@ -203,6 +205,15 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
         ok = ver.summary["ok"]
         changed = False
         for k, sc in enumerate(scheds):
+            if getattr(sc, "rotary", False):
+                # an orientation-only move over a limit runs slower (its S-curve time-scaled)
+                over = max(float(ver.grid_ratio_position[k].max()), float(ver.grid_ratio_orientation[k].max()),
+                           float(ver.grid_ratio_drive[k].max()) / 1.005)
+                if over > 1.0:
+                    sc.slow(0.97 / over)
+                    tightened += 1
+                    changed = True
+                continue
             if sc.feed is None:
                 continue
             prob = sc.problem
