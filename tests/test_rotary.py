@@ -78,7 +78,9 @@ def test_pure_a_turn_on_the_a_axis_runs_verified_at_the_s_curve_time(tmp_path):
     # at A's own limits (3 rad/s, 35 rad/s^2, 450 rad/s^3): no acceleration phase for 20 deg
     T = scurve_time(TURN, 3.0, 35.0, 450.0)
     assert T == pytest.approx(4 * (TURN / 900.0) ** (1 / 3))
-    assert t1 - t0 == pytest.approx(T, rel=1e-5)
+    # (the bound is taken on a quintic through the inverse kinematics: its q'' and q''' carry
+    # round-off of ~1e-4, which lowers the limits by ~1e-5)
+    assert t1 - t0 == pytest.approx(T, rel=1e-4)
     # the summary's cycle time holds the turn: the three spans' block times add up to it
     assert summary["cycle_time_s"] == pytest.approx(sum(float(b["time_s"]) for b in blocks), rel=1e-9)
     assert all(b["binding"].startswith("A.") for b in rows) and any(b["binding"] == "A.jerk" for b in rows)
@@ -179,3 +181,16 @@ def test_g94_tooltip_feed_mode_still_writes_the_turn_in_g93(tmp_path):
     np.testing.assert_allclose(dt.sum(), t1 - t0, rtol=1e-3)
     _, _, before = turn_blocks(nc, rotary_rows(blocks, 1)[0])
     assert set(before) == {"G94"}  # the cutting passes in G94 mm/min, as asked
+
+
+def test_feedopt_reads_its_own_turn_back_as_one_rotary_move(tmp_path):
+    """The written turn (many G93 blocks moving A about the still tip) is again one rotary move
+    of about the same time: the spline through its many close axes does not ring."""
+    from feedopt.pipeline import RunOptions, compute
+
+    r, summary, blocks, traj, nc = run(tmp_path, swivel_csv(tmp_path), "--no-verify")
+    rows, t0, t1 = rotary_rows(blocks)
+    res = compute(tmp_path / "out" / "swivel.nc", AC, RunOptions(verify=False))
+    rot = [sc for sc in res.schedules if getattr(sc, "rotary", False)]
+    assert len(rot) == 1
+    assert rot[0].duration_s == pytest.approx(t1 - t0, rel=0.01)

@@ -41,7 +41,9 @@ class ToolAxisArc:
     def __init__(self, O_cl: np.ndarray):
         O = np.asarray(O_cl, dtype=float)
         O = O / np.linalg.norm(O, axis=1, keepdims=True)
-        steps = np.arccos(np.clip(np.einsum("ij,ij->i", O[1:], O[:-1]), -1.0, 1.0))
+        # (atan2 of |cross| and dot keeps full precision for small steps, where arccos of the
+        # dot product loses half the digits: the spline through the axes would ring on that)
+        steps = np.arctan2(np.linalg.norm(np.cross(O[:-1], O[1:]), axis=1), np.einsum("ij,ij->i", O[1:], O[:-1]))
         self.theta_cl = np.concatenate([[0.0], np.cumsum(steps)])
         self.length_mm = float(self.theta_cl[-1])  # (named as PathSpline's: it is θ here, rad)
         self.O_cl = O
