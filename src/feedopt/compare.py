@@ -23,6 +23,12 @@ def _uniform(res, feed_mm_s: float | None):
     m = res.machine
     out = []
     for sc in res.schedules:
+        if getattr(sc, "rotary", False):
+            # an orientation-only move has no tooltip feed: every case runs its own S-curve
+            from .rotary import simulate_rotary
+
+            out.append((None, sc.law, simulate_rotary(m, sc), sc))
+            continue
         if feed_mm_s is None:
             prog = res.toolpath.feed_mm_min[sc.segment.points][1:]
             prog = prog[np.isfinite(prog) & (prog > 0)]
@@ -36,8 +42,19 @@ def _uniform(res, feed_mm_s: float | None):
 
 
 def _cap(sc):
-    """The programmed-feed cap the schedule's problem was set up with."""
+    """The programmed-feed cap the schedule's problem was set up with (a rotary move: itself,
+    for :func:`_ratios`)."""
+    if getattr(sc, "rotary", False):
+        return sc
     return sc.problem.setup_args[2] if sc.problem.setup_args else None
+
+
+def _ratios(sim, law, machine, cap) -> dict:
+    if getattr(cap, "rotary", False):
+        from .rotary import rotary_limit_ratios
+
+        return rotary_limit_ratios(sim, cap, machine)
+    return limit_ratios(sim, law, machine, cap)
 
 
 def _figures(name: str, runs, machine) -> dict:
@@ -50,7 +67,7 @@ def _figures(name: str, runs, machine) -> dict:
     drive = max(float(max(v.max() for v in sim.drive_ratio.values())) for _, _, sim, _ in runs)
     over = max(float(sim.overshoot_mm.max()) for _, _, sim, _ in runs)
     feeds = [v for v, _, _, _ in runs if v is not None]
-    free = [free_time(limit_ratios(sim, law, machine, cap)) for _, law, sim, cap in runs]
+    free = [free_time(_ratios(sim, law, machine, cap)) for _, law, sim, cap in runs]
     contour_ok = pos <= machine.contour_position_mm and ori <= machine.contour_orientation_rad
     return {"case": name, "feed_mm_s": min(feeds) if feeds else None, "cycle_time_s": t,
             "max_contour_position_mm": pos, "max_contour_orientation_rad": ori,
@@ -70,7 +87,7 @@ def compare(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     m = res.machine
     fast_runs = _uniform(res, None)
     fast = _figures("uniform fast", fast_runs, m)
-    lo, hi = 0.0, max(run[0] for run in fast_runs)
+    lo, hi = 0.0, max(run[0] for run in fast_runs if run[0] is not None)
     best = None
     if fast["contour_ok"]:
         best, lo = fast_runs, hi
@@ -91,7 +108,8 @@ def compare(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     for sc, sim in zip(res.schedules, ver.sims):
         sims.append((None, sc.law, sim, _cap(sc)))
     opt = _figures("optimized", sims, m)
-    opt["feed_mm_s"] = max(float(sc.law.feed_mm_s.max()) for sc in res.schedules)
+    opt["feed_mm_s"] = max(float(sc.law.feed_mm_s.max()) for sc in res.schedules
+                           if not getattr(sc, "rotary", False))
     cases = [fast, slow, opt]
     for c in cases:
         if "cycle_time_s" in c:
@@ -118,7 +136,9 @@ def plot(result: dict, png: Path) -> bool:
             continue
         s_off = 0.0
         S, F, SE, E = [], [], [], []
-        for _, law, sim, _ in runs:
+        for _, law, sim, cap in runs:
+            if getattr(cap, "rotary", False):
+                continue  # no tooltip arc length: nothing to draw against s
             S.append(law.s_mm + s_off)
             F.append(law.feed_mm_s)
             SE.append(sim.s_ref + s_off)
