@@ -194,3 +194,35 @@ def test_feedopt_reads_its_own_turn_back_as_one_rotary_move(tmp_path):
     rot = [sc for sc in res.schedules if getattr(sc, "rotary", False)]
     assert len(rot) == 1
     assert rot[0].duration_s == pytest.approx(t1 - t0, rel=0.01)
+
+
+def _through_vertical(tmp_path, with_vertical_row: bool):
+    t = math.radians(10)
+    rows = ["x,y,z,i,j,k"] + [f"{x},0,0,0,{-math.sin(t):.15f},{math.cos(t):.15f}" for x in range(0, 11, 2)]
+    if with_vertical_row:
+        rows.append("10,0,0,0,0,1")
+    rows += [f"{x},0,0,0,{math.sin(t):.15f},{math.cos(t):.15f}" for x in range(10, 21, 2)]
+    p = tmp_path / "pole.csv"
+    p.write_text("\n".join(rows) + "\n")
+    return p
+
+
+def test_turn_through_the_vertical_axis_at_a_cl_point_switches_the_tilt_sign(tmp_path):
+    """+10 deg -> vertical -> -10 deg about the still tip: two rotary moves, the tilt A changing
+    sign at the pole (C held there, as a cutting segment does), so C never turns."""
+    r, summary, blocks, traj, nc = run(tmp_path, _through_vertical(tmp_path, True), "--no-verify")
+    assert r.exit_code == 0, r.output
+    moves = summary["rotary_moves"]
+    assert [round(mv["angle_deg"], 9) for mv in moves] == [10.0, 10.0]
+    assert all(mv["rotary_limit"].startswith("A.") for mv in moves)
+    assert np.ptp(traj["C_rad"]) == 0.0
+    assert traj["A_rad"][0] == pytest.approx(TURN / 2) and traj["A_rad"][-1] == pytest.approx(-TURN / 2)
+
+
+def test_turn_through_the_vertical_axis_between_cl_points_is_refused(tmp_path):
+    from feedopt.errors import InputError
+    from feedopt.pipeline import fit_segments, load
+
+    tp, m = load(_through_vertical(tmp_path, False), AC)
+    with pytest.raises(InputError, match=r"pole.csv:8: orientation-only feed move through the vertical"):
+        fit_segments(tp, m)

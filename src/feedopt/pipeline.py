@@ -142,14 +142,35 @@ def fit_segments(tp: Toolpath, machine: Machine, smoothing_mm: float | None = No
                          "it. Program it as a rapid or add tip motion")
     for sl, rot in split_spans(tp, corner_angle_deg):
         if rot:
-            from .rotary import rotary_segment
+            from .rotary import PoleCrossingTurn, rotary_segment
 
+            kin = machine.kinematics
             c_ref = _rotary_reference(tp, machine, sl.start)
-            rs = rotary_segment(machine.kinematics, tp.P_mm[sl.start], tp.O[sl], sl,
-                                c_ref if c_ref is not None else c_prev, sign_prev)
-            segs.append(rs)
-            c_prev, stop_prev = float(rs.q_cl[-1, 4]), sl.stop
-            sign_prev = rs.kin.tilt_sign
+            c_prev = c_ref if c_ref is not None else c_prev
+            # a turn through a vertical tool axis at one of its CL points is two rotary moves:
+            # C is held at the pole and the tilt changes sign there or not, whichever keeps C
+            vertical = [i for i in range(sl.start + 1, sl.stop - 1)
+                        if math.hypot(tp.O[i, 0], tp.O[i, 1]) < kin.singular_tilt_rad]
+            edges = [sl.start, *vertical, sl.stop - 1]
+            for a, b in zip(edges[:-1], edges[1:]):
+                sub = slice(a, b + 1)
+                options = [sign_prev] if a == sl.start else [sign_prev, -(sign_prev or kin.tilt_sign)]
+                rs = None
+                for sign in options:
+                    try:
+                        cand = rotary_segment(kin, tp.P_mm[a], tp.O[sub], sub, c_prev, sign)
+                    except PoleCrossingTurn:
+                        continue
+                    if rs is None or abs(cand.q_cl[0, 4] - (c_prev or 0.0)) < abs(rs.q_cl[0, 4] - (c_prev or 0.0)):
+                        rs = cand
+                if rs is None:
+                    raise InputError(tp.source, int(tp.line[b]), "orientation-only feed move through "
+                                     "the vertical tool axis between CL points: the tilt would change "
+                                     "sign about the still tip, which feedopt schedules only at a CL "
+                                     "point; add one with the vertical axis, or tip motion")
+                segs.append(rs)
+                c_prev, stop_prev = float(rs.q_cl[-1, 4]), b + 1
+                sign_prev = rs.kin.tilt_sign
             continue
         P = tp.P_mm[sl]
         O = tp.O[sl] if (tp.has_orientation and machine.kinematics.five_axis) else None
@@ -510,6 +531,13 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                 f"the servo simulation still exceeds a limit after {verified['rounds']} rounds of the "
                 f"guarantee loop (contour {verified['max_contour_position_mm'] * 1000:.2f} um, "
                 f"drive ratio {verified['max_drive_ratio']:.3f}); see summary.verified")
+    rot = [(sg, sc) for sg, sc in zip(segs, scheds) if getattr(sc, "rotary", False)]
+    if rot:
+        summary["rotary_moves"] = [{
+            "lines": [int(tp.line[sg.points.start + 1]), int(tp.line[sg.points.stop - 1])],
+            "angle_deg": math.degrees(sg.arc.length_mm), "duration_s": sc.duration_s,
+            "limits_rad": {"velocity": sc.limits[0], "acceleration": sc.limits[1], "jerk": sc.limits[2]},
+            "rotary_limit": sc.binding, "slowed_for_contour": sc.slowed} for sg, sc in rot]
     summary["contour_model"] = machine.contour_model
     summary["tracking"] = {"model": opts.tracking_model,
                            "K": {a.name: list(a.K) for a in machine.axes}}

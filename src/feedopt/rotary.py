@@ -124,9 +124,21 @@ def rotary_segment(kin, P, O_cl, points: slice, c_prev: float | None, sign_prev:
     near = np.abs(grid[:, None] - arc.theta_cl[None, :]).min(axis=1) < 0.1 * grid[1]
     th = np.unique(np.concatenate([grid[~near], arc.theta_cl]))
     q = _axes_samples(k, P, arc.orientation(th)[0], c_prev)
+    if kin.five_axis and q.shape[0] > 1 and np.abs(np.diff(q[:, 4])).max() > 0.5 * np.pi:
+        # the tool axis passes through vertical: on one tilt branch C turns half a turn there
+        raise PoleCrossingTurn(points)
     spline = make_interp_spline(th, q, k=5)
     return RotarySegment(points, P, arc, k, c_prev, spline(arc.theta_cl),
                          StillPath(np.zeros(len(O_cl))), spline=spline)
+
+
+class PoleCrossingTurn(Exception):
+    """An orientation-only move whose tool axis passes through vertical (not supported: the
+    tilt would have to change sign at the pole, or C turn half a turn about the still tip)."""
+
+    def __init__(self, points: slice):
+        super().__init__(points)
+        self.points = points
 
 
 @dataclass
