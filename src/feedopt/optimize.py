@@ -133,6 +133,12 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     s = np.unique(np.concatenate([s, ends, path.length_mm - ends]))
     if extra_s is not None and extra_s.size:
         s = np.unique(np.concatenate([s, extra_s]))
+    # A forced C flip (kinematics.BranchPlan) turns C by pi over a fraction of a knot span:
+    # the points that resolve it join the grid, so the limits and the response model's input
+    # see the flip's rotary motion.
+    feature = getattr(c_start, "feature_s", None)
+    if feature is not None and feature.size:
+        s = np.unique(np.concatenate([s, np.clip(feature, 0.0, path.length_mm)]))
     uniform = s
     s = np.unique(np.concatenate([s, fit, 0.5 * (fit[1:] + fit[:-1])]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)

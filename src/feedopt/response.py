@@ -372,9 +372,11 @@ class Response:
         while r0 < n:
             r1 = int(min(max(np.searchsorted(decay, decay[r0] + 300.0, side="right") - 1, r0 + 1), n))
             A = np.exp(P[r0:r1] - P[r0])[:, :, None] * R[None, :, :]           # (b, M, k)
+            # where a column's stretch ends inside the block, ex <= the block's decay (300);
+            # beyond it the entries are not used, so clipping only keeps them finite
             ex = P[r0][None, :] - P[np.minimum(e_row, n - 1)]
-            Bm = np.exp(np.minimum(ex.real, 700.0) + 1j * ex.imag if np.iscomplexobj(ex) else
-                        np.minimum(ex, 700.0)) * S_e                               # (nw, M)
+            ex = np.minimum(ex.real, 300.0) + 1j * ex.imag if np.iscomplexobj(ex) else np.minimum(ex, 300.0)
+            Bm = np.exp(ex) * S_e                                                   # (nw, M)
             blk = (A.transpose(0, 2, 1).reshape(-1, M) @ Bm.T).real.reshape(r1 - r0, k, nw)
             use = np.arange(r0, r1)[:, None] > e_row[None, :]
             dE[r0:r1] = np.where(use[:, :, None], blk.transpose(0, 2, 1), dE[r0:r1])
