@@ -203,3 +203,30 @@ def test_blocks_csv_carries_the_simulated_block_maxima(tmp_path):
     run(src, xy, tmp_path / "n", RunOptions(verify=False))
     rows = (tmp_path / "n" / "planar_corners.blocks.csv").read_text().splitlines()
     assert {r.split(",")[col] for r in rows[1:]} == {""}
+
+
+def test_tool_axis_turning_back_counts_its_lead_past_the_cusp(tmp_path):
+    """Where the tool axis stops turning and turns back (C reverses), the loops' lead along
+    the turn is not absorbed by the path: the simulation measures it, and so must the model.
+    On a sweep whose azimuth reverses twice, the predicted orientation error is within 10% of
+    the simulated one, and the cusps are where the orientation limit binds."""
+    s = np.linspace(0, 40, 81)
+    tilt, az = np.radians(20.0), 0.6 * np.sin(2 * np.pi * s / 40)
+    O = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.full_like(s, np.cos(tilt))]
+    P = np.c_[s, 5 * np.sin(2 * np.pi * s / 80), np.zeros_like(s)]
+    src = tmp_path / "cusp.csv"
+    src.write_text("x,y,z,i,j,k\n" + "".join(",".join(f"{v:.6f}" for v in np.r_[p, o]) + "\n"
+                                             for p, o in zip(P, O)))
+    res = compute(src, AC, RunOptions(verify=False))
+    ver = verify_schedules(res.machine, res.schedules)
+    pred = res.summary["predicted"]["max_contour_orientation_rad"]
+    sim = ver.summary["max_contour_orientation_rad"]
+    assert abs(pred / sim - 1) <= 0.10, (pred, sim)
+    sc = res.schedules[0]
+    g = sc.problem.geom
+    cusps = g.s[np.flatnonzero(np.einsum("ni,ni->n", g.turn[:-1], g.turn[1:]) < 0)]
+    # the azimuth turns back where x = 10 and x = 30 (in tooltip arc length a little later)
+    assert cusps.size == 2
+    assert np.allclose(sc.segment.path.position(cusps)[0][:, 0], [10.0, 30.0], atol=0.05)
+    ori = sc.predictions()["contour_orientation"]
+    assert abs(g.s[np.argmax(ori)] - cusps[np.argmin(np.abs(cusps - g.s[np.argmax(ori)]))]) < 0.2

@@ -25,6 +25,8 @@ from .path import PathSpline
 
 #: h is clipped here in derivatives that contain negative powers of h (only the path ends)
 _H_FLOOR = 1e-12
+#: a tool axis turning slower than this [rad/mm] is taken as still (its turn direction is noise)
+_STILL_TURN = 1e-6
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,11 @@ class GridGeometry:
     scale_position: np.ndarray | None = None
     scale_orientation: np.ndarray | None = None
     scale_drive: np.ndarray | None = None
+    #: where the tool axis stops turning and turns back (a cusp of O(s), as when C reverses):
+    #: the direction it turned in before the nearest cusp, and how far (rad, <= 0) each
+    #: point's axis stands behind the cusp's along that direction; zeros where there is none
+    cusp_u: np.ndarray | None = None
+    cusp_off: np.ndarray | None = None
 
     def subset(self, idx: np.ndarray) -> "GridGeometry":
         """The same geometry at a subset of the grid points."""
@@ -73,9 +80,48 @@ def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm
     O1 = Oj[1]
     n1 = np.linalg.norm(O1, axis=1, keepdims=True)
     turn = np.where(n1 > 1e-12, O1 / np.where(n1 > 0, n1, 1.0), 0.0)
+    # Where the tool axis all but stops turning (a cusp falling on a grid point), O' has no
+    # direction worth the name: such points take the direction it last turned in.
+    still = n1[:, 0] < _STILL_TURN
+    if still.any() and not still.all():
+        last = np.maximum.accumulate(np.where(still, -1, np.arange(s.size)))
+        first = int(np.argmax(~still))
+        turn = turn[np.where(last < 0, first, last)]
+    cusp_u, cusp_off = orientation_cusps(s, Oj[0], O1, turn)
     return GridGeometry(s, qj[0], qj[1], qj[2], qj[3], JP, JO, Pj[1], turn,
                         np.broadcast_to(np.asarray(feed_cap_mm_s, dtype=float), s.shape).copy(),
-                        np.ones(s.shape), np.ones(s.shape), np.ones(s.shape))
+                        np.ones(s.shape), np.ones(s.shape), np.ones(s.shape), cusp_u, cusp_off)
+
+
+def orientation_cusps(s: np.ndarray, O: np.ndarray, O1: np.ndarray, turn: np.ndarray):
+    r"""Cusps of the tool-axis path O(s) and each grid point's standing behind the nearest one.
+
+    Between grid points where the turn direction flips (:math:`t_i \cdot t_{i+1} < 0`) the
+    tool axis stops and turns back; with u the direction it arrived in, the reference path
+    near the cusp lies behind it, :math:`(O(s) - O_c) \cdot u \le 0`, so an actual axis ahead
+    of :math:`O_c` along u is that far off the path whatever its closest point: a lead that
+    the normal projection of the error would drop. Returns u (n, 3) and
+    :math:`(O_i - O_c) \cdot u` (n,) of the nearest cusp in s (zeros without one).
+    """
+    n = s.size
+    flip = np.flatnonzero(np.einsum("ni,ni->n", turn[:-1], turn[1:]) < 0)
+    u = np.zeros((n, 3))
+    off = np.zeros(n)
+    if flip.size == 0:
+        return u, off
+    ui = turn[flip]
+    g0 = np.einsum("ni,ni->n", O1[flip], ui)          # d(O.u)/ds on both sides of the cusp
+    g1 = np.einsum("ni,ni->n", O1[flip + 1], ui)
+    d = s[flip + 1] - s[flip]
+    frac = np.clip(g0 / np.where(g0 - g1 != 0, g0 - g1, 1.0), 0.0, 1.0)
+    s_c = s[flip] + frac * d
+    top = np.einsum("ni,ni->n", O[flip], ui) + 0.5 * g0 * frac * d   # O_c . u (trapezoid of g)
+    nearest = np.clip(np.searchsorted(s_c, s), 0, s_c.size - 1)
+    left = np.maximum(nearest - 1, 0)
+    nearest = np.where(np.abs(s - s_c[left]) < np.abs(s - s_c[nearest]), left, nearest)
+    u = ui[nearest]
+    off = np.minimum(np.einsum("ni,ni->n", O, u) - top[nearest], 0.0)
+    return u, off
 
 
 @dataclass
@@ -303,11 +349,26 @@ class ResponseContour(ContourError):
         self.response = response
 
     def _normal(self, geom: GridGeometry, e: np.ndarray):
-        """Contour error (n,) of axis errors e (n, k), its normal vector and the Jacobian."""
+        r"""Contour error (n,) of axis errors e (n, k), its gradient with respect to the
+        workpiece-frame error (n, 3), and the Jacobian.
+
+        Position: the part of the error normal to the path. Orientation: the part normal to
+        the direction the tool axis turns, and near a cusp of the tool-axis path (see
+        :func:`orientation_cusps`) also the lead past the cusp,
+        :math:`\sqrt{|N E|^2 + \max(0, (O - O_c) \cdot u + E \cdot u)^2}`.
+        """
         J, d = self.frame(geom)
         E = np.einsum("nik,nk->ni", J, e)
         N0 = E - np.einsum("ni,ni->n", E, d)[:, None] * d
-        return np.linalg.norm(N0, axis=1), N0, J
+        eps2 = np.einsum("ni,ni->n", N0, N0)
+        g = N0
+        if self.kind == "orientation" and geom.cusp_u is not None:
+            # the actual axis is O - E (e = command - actual): ahead of the cusp by -E.u
+            ahead = np.maximum(geom.cusp_off - np.einsum("ni,ni->n", E, geom.cusp_u), 0.0)
+            eps2 = eps2 + ahead * ahead
+            g = N0 - ahead[:, None] * geom.cusp_u
+        eps = np.sqrt(eps2)
+        return eps, np.where(eps[:, None] > 0, g / np.where(eps > 0, eps, 1.0)[:, None], 0.0), J
 
     def map_errors(self, geom: GridGeometry, e: np.ndarray, dE: np.ndarray | None = None,
                    tail: tuple | None = None) -> Ratios:
@@ -336,10 +397,9 @@ class ResponseContour(ContourError):
         return Ratios((self.family,), (eps / lim)[:, None], z, z, z, False, jac)
 
     @staticmethod
-    def _jac(eps, N0, J, dE):
-        u = np.where(eps[:, None] > 0, N0 / np.where(eps > 0, eps, 1.0)[:, None], 0.0)
-        # d|N e| = u . (N de) = u . de, as u lies in the normal plane
-        w = np.einsum("ni,nik->nk", u, J)
+    def _jac(eps, grad, J, dE):
+        # d eps = grad . dE_workpiece = (grad J) . de_axes
+        w = np.einsum("ni,nik->nk", grad, J)
         return (dE @ w[:, :, None])[..., 0]
 
     def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
