@@ -355,7 +355,7 @@ class ResponseContour(ContourError):
         Position: the part of the error normal to the path. Orientation: the part normal to
         the direction the tool axis turns, and near a cusp of the tool-axis path (see
         :func:`orientation_cusps`) also the lead past the cusp,
-        :math:`\sqrt{|N E|^2 + \max(0, (O - O_c) \cdot u + E \cdot u)^2}`.
+        :math:`\sqrt{|N E|^2 + \max(0, (O - O_c) \cdot u - E \cdot u)^2}` (the actual axis is O - E).
         """
         J, d = self.frame(geom)
         E = np.einsum("nik,nk->ni", J, e)
