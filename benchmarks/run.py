@@ -166,7 +166,7 @@ def verification_table(shared: bool) -> None:
           "v/a/j ratio of the sampled commands; overshoot: tangential, past the path ends (reported only).\n")
 
 
-def response_table(shared: bool) -> None:
+def response_table(shared: bool, models=("response", "series")) -> None:
     """Issue 11's acceptance: the servo-response model against the simulation, on every bundled
     and public 5-axis input, with the series model beside it; feedopt run defaults otherwise."""
     print("## Servo-response model (default) and K1..K3 series, feedopt run defaults (guarantee loop on)")
@@ -177,7 +177,7 @@ def response_table(shared: bool) -> None:
              for f in ("ac5_blade.csv", "ac5_blade.ngc", "ac5_blade.apt")]
     cases += shared_cases(shared)
     for src, mach in cases:
-        for model in ("response", "series"):
+        for model in models:
             t0 = time.perf_counter()
             res = compute(src, mach, RunOptions(tracking_model=model))
             rt = time.perf_counter() - t0
@@ -249,9 +249,11 @@ def main() -> None:
     ap.add_argument("--shared", action="store_true", help="also run the public toolpaths (slow)")
     ap.add_argument("--skip-scaling", action="store_true")
     ap.add_argument("--response", action="store_true", help="only the servo-response table")
+    ap.add_argument("--models", default="response,series",
+                    help="tracking models of the servo-response table (comma-separated)")
     a = ap.parse_args()
     if a.response:
-        response_table(a.shared)
+        response_table(a.shared, tuple(a.models.split(",")))
         return
     sample_table()
     finite_difference_table()
