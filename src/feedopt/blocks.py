@@ -63,6 +63,30 @@ def _chord_error(sched: Schedule, machine: Machine, s0, s1, q0, q1, P0, P1, tcp:
     return np.linalg.norm(P_lin - P_ref, axis=-1).max(axis=1)
 
 
+def split_edges(cl: np.ndarray, needs_split, time_at, duration_s: float, min_block_time_s: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Block edges in a segment's parameter (arc length, or the tool-axis angle of a rotary
+    move) and their times: the CL chords, halved while ``needs_split(s0, s1)`` says so (at
+    most _REFINE_ROUNDS times, never below twice ``min_block_time_s``), then merged so that no
+    block lasts less than ``min_block_time_s``."""
+    s0, s1 = cl[:-1].copy(), cl[1:].copy()
+    added = []
+    for _ in range(_REFINE_ROUNDS):
+        if not s0.size:
+            break
+        # A block is not split below what the control can run.
+        bad = needs_split(s0, s1) & (time_at(s1) - time_at(s0) > 2 * min_block_time_s)
+        s0, s1 = s0[bad], s1[bad]
+        mid = 0.5 * (s0 + s1)
+        added.append(mid)
+        s0, s1 = np.concatenate([s0, mid]), np.concatenate([mid, s1])
+    edges = np.unique(np.concatenate([cl] + added))
+    t = time_at(edges)
+    t[0], t[-1] = 0.0, duration_s
+    keep = _merge_short(t, min_block_time_s)
+    return edges[keep], t[keep]
+
+
 def plan_blocks(sched: Schedule, machine: Machine, cl_lines: np.ndarray, opts: BlockOptions
                 ) -> SegmentBlocks:
     """Blocks of a segment: CL chords, split by bisection where the feed varies by more than
@@ -72,11 +96,8 @@ def plan_blocks(sched: Schedule, machine: Machine, cl_lines: np.ndarray, opts: B
     cl = path.s_cl_mm
     n_before = cl.size - 1
     probe = np.linspace(0.0, 1.0, 9)
-    s0, s1 = cl[:-1].copy(), cl[1:].copy()
-    added = []
-    for _ in range(_REFINE_ROUNDS):
-        if not s0.size:
-            break
+
+    def needs_split(s0, s1):
         f = sched.feed_at((s0[:, None] + (s1 - s0)[:, None] * probe).ravel()).reshape(s0.size, probe.size)
         fmax = f.max(axis=1)
         bad = (fmax - f.min(axis=1)) > opts.feed_tolerance * np.maximum(fmax, 1e-9)
@@ -85,18 +106,10 @@ def plan_blocks(sched: Schedule, machine: Machine, cl_lines: np.ndarray, opts: B
             m = s0.size
             bad |= _chord_error(sched, machine, s0, s1, q[:m], q[m:], P[:m], P[m:], opts.tcp) \
                 > opts.chord_tolerance_mm
-        # A block is not split below what the program can express or the control can run.
-        dt = sched.time_at(s1) - sched.time_at(s0)
-        bad &= ((s1 - s0) > 2 * opts.min_length_mm) & (dt > 2 * opts.min_block_time_s)
-        s0, s1 = s0[bad], s1[bad]
-        mid = 0.5 * (s0 + s1)
-        added.append(mid)
-        s0, s1 = np.concatenate([s0, mid]), np.concatenate([mid, s1])
-    edges = np.unique(np.concatenate([cl] + added))
-    t = sched.time_at(edges)
-    t[0], t[-1] = 0.0, sched.duration_s
-    keep = _merge_short(t, opts.min_block_time_s)
-    edges, t = edges[keep], t[keep]
+        # nor below what the program can express
+        return bad & ((s1 - s0) > 2 * opts.min_length_mm)
+
+    edges, t = split_edges(cl, needs_split, sched.time_at, sched.duration_s, opts.min_block_time_s)
     cl_idx = np.searchsorted(path.s_cl_mm, edges, side="left")
     is_cl = np.isclose(path.s_cl_mm[np.clip(cl_idx, 0, path.s_cl_mm.size - 1)], edges, rtol=0, atol=1e-12)
     # The source line of a block is that of the CL point that ends its CL chord.

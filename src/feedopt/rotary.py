@@ -274,32 +274,21 @@ def plan_rotary_blocks(sched: RotarySchedule, machine, cl_lines: np.ndarray, opt
     """G93 blocks of a rotary move: its CL chords, split where the rate θ̇ varies by more than
     the feed tolerance or the linear interpolation of the axes leaves the still tip by more than
     the chord tolerance (not below twice the shortest block time), merged as other blocks are."""
-    from .blocks import SegmentBlocks, _merge_short
+    from .blocks import SegmentBlocks, split_edges
 
     seg = sched.segment
     cl = seg.arc.theta_cl
     probe = np.linspace(0.0, 1.0, 9)
-    s0, s1 = cl[:-1].copy(), cl[1:].copy()
-    added = []
-    for _ in range(14):
-        if not s0.size:
-            break
+
+    def needs_split(s0, s1):
         f = sched.rate_at((s0[:, None] + (s1 - s0)[:, None] * probe).ravel()).reshape(s0.size, probe.size)
         fmax = f.max(axis=1)
         bad = (fmax - f.min(axis=1)) > opts.feed_tolerance * np.maximum(fmax, 1e-12)
         if opts.chord_tolerance_mm > 0 and not opts.tcp:
             bad |= _tip_error(sched, machine, sched.axes(s0), sched.axes(s1)) > opts.chord_tolerance_mm
-        dt = sched.time_at(s1) - sched.time_at(s0)
-        bad &= dt > 2 * opts.min_block_time_s
-        s0, s1 = s0[bad], s1[bad]
-        mid = 0.5 * (s0 + s1)
-        added.append(mid)
-        s0, s1 = np.concatenate([s0, mid]), np.concatenate([mid, s1])
-    edges = np.unique(np.concatenate([cl] + added))
-    t = sched.time_at(edges)
-    t[0], t[-1] = 0.0, sched.duration_s
-    keep = _merge_short(t, opts.min_block_time_s)
-    edges, t = edges[keep], t[keep]
+        return bad
+
+    edges, t = split_edges(cl, needs_split, sched.time_at, sched.duration_s, opts.min_block_time_s)
     is_cl = np.isin(edges, cl)
     owner = np.clip(np.searchsorted(cl, edges[1:] - 1e-12, side="left"), 1, cl_lines.size - 1)
     q = sched.axes(edges)
