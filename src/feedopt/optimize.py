@@ -476,13 +476,17 @@ class _Window:
             V = np.vstack(vals)
             cols = np.concatenate(starts)[:, None] + np.arange(FEED_DEGREE + 1) - self.lo
             inside = (cols >= 0) & (cols < self.hi - self.lo)
+            # rows the window's control points do not touch (its ends, and the stretch it
+            # reaches past them for the response model's memory) constrain nothing
+            touch = np.any(inside & (V != 0.0), axis=1)
+            V, cols, inside = V[touch], cols[touch], inside[touch]
             V = np.where(inside, V, 0.0)
             cols = np.clip(cols, 0, self.hi - self.lo - 1)
             A = sparse.csr_matrix((V.ravel(), cols.ravel(), np.arange(0, V.size + 1, FEED_DEGREE + 1)),
                                   shape=(V.shape[0], self.hi - self.lo))
             A.sum_duplicates()
             blocks.append(A)
-            rhs_all.append(np.concatenate(rhs))
+            rhs_all.append(np.concatenate(rhs)[touch])
         if dense and sum(d.shape[0] for d in dense):
             blocks.append(sparse.csr_matrix(np.vstack(dense)))
             rhs_all.append(np.concatenate(dense_rhs))
