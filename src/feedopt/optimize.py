@@ -296,8 +296,7 @@ def initial_feed(prob: Problem, rounds: int = 16) -> np.ndarray:
         if worst.max() <= 1.0:
             return coef
         # every ratio grows at least like f^2 away from pure velocity limits: f / sqrt(r)
-        fac = 0.95 / np.sqrt(np.maximum(worst, 1.0)) if worst.max() > 1.0 else np.ones_like(worst)
-        fac = np.where(worst > 1.0, fac, 1.0)
+        fac = np.where(worst > 1.0, 0.95 / np.sqrt(np.maximum(worst, 1.0)), 1.0)
         padded = np.pad(fac, span, mode="edge")
         fac = np.minimum.reduce([padded[i: i + fac.size] for i in range(2 * span + 1)])
         cap = cap * fac
