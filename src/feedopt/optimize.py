@@ -540,6 +540,10 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             if rho < 1e-3:
                 break
             continue
+        if -float(grad @ res.x) <= 0.1 * tol * T:
+            # The linear model finds no descent in the trust region, and d = 0 stays feasible
+            # in any smaller one: a smaller region cannot find one either.
+            break
         accepted = False
         step = 1.0
         trial = coef.copy()
