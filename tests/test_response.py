@@ -230,3 +230,38 @@ def test_tool_axis_turning_back_counts_its_lead_past_the_cusp(tmp_path):
     assert np.allclose(sc.segment.path.position(cusps)[0][:, 0], [10.0, 30.0], atol=0.05)
     ori = sc.predictions()["contour_orientation"]
     assert abs(g.s[np.argmax(ori)] - cusps[np.argmin(np.abs(cusps - g.s[np.argmax(ori)]))]) < 0.2
+
+
+def test_axes_given_only_as_tracking_keep_the_series_inside_the_response_model(blade_problem):
+    """An axis with no G(s) (only tracking K1..K3 in its file) is predicted by the series
+    while the others respond; values and sensitivities stay exact for that mix."""
+    import dataclasses
+
+    prob0, _ = blade_problem
+    m = prob0.machine
+    axes = list(m.axes)
+    axes[4] = dataclasses.replace(axes[4], num=None, den=None, K_from_file=True)
+    mixed = dataclasses.replace(m, axes=tuple(axes))
+    path, _, cap, spacing, c_start, programmed = prob0.setup_args
+    prob = opt.setup(path, mixed, cap, spacing, c_start, programmed)
+    resp = prob.nonlocal_constraints[0].response
+    assert list(resp.sys.series) == [False, False, False, False, True]
+    coef = opt.initial_feed(prob)
+    # the series axis's error is K1 v + K2 a + K3 j of its own motion, pointwise
+    h, h1, h2 = prob.jet(coef)
+    kin = kinematic(prob.geom, np.maximum(h, 0.0), h1, h2)
+    x, _ = resp.states(prob.geom.s, np.maximum(h, 0.0), h1, kin)
+    e = resp.errors(x, kin, prob.geom.q, prob.geom.q[0])
+    K = m.axes[4].K
+    assert np.allclose(e[:, 4], K[0] * kin.v[0][:, 4] + K[1] * kin.a[0][:, 4] + K[2] * kin.j[0][:, 4])
+    win = opt._Window(prob, 40, 100, coef)
+    for r in (r for r in win.ratios(coef, jac=True) if r.jac is not None):
+        for c in (3, 30):
+            d = 1e-6 * coef[40 + c]
+            cp, cm = coef.copy(), coef.copy()
+            cp[40 + c] += d
+            cm[40 + c] -= d
+            vp = [x for x in win.ratios(cp) if x.names == r.names][0].value[:, 0]
+            vm = [x for x in win.ratios(cm) if x.names == r.names][0].value[:, 0]
+            fd = (vp - vm) / (2 * d)
+            assert np.abs(fd - r.jac[:, c]).max() <= 1e-5 * np.abs(fd).max(), (r.names, c)
