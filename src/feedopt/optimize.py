@@ -79,6 +79,48 @@ class Problem:
         x, aux = c.response.states(self.geom.s, h, h1, kinematic(self.geom, h, h1, h2))
         return x, np.concatenate([[0.0], np.cumsum(aux[0])])
 
+    def _rows_jet(self, coef, idx: np.ndarray):
+        """h, h', h'' at the grid points idx alone (a window's share of :meth:`jet`)."""
+        st = self.band_start[idx]
+        return tuple(_band_eval(B[idx], st, coef) for B in self.band)
+
+    def response_entry(self, coef, g0: int, known: tuple | None = None) -> np.ndarray:
+        """The response model's modal state at grid point g0, from rest at the segment start,
+        or from a state ``known = (g, x)`` at an earlier grid point g (the feed before g0 must
+        be the one that state was found with): a window's entry costs the stretch since the
+        last window's entry, not the whole path before it."""
+        from .constraints import kinematic
+
+        g, x0 = known if known is not None and known[0] <= g0 else (0, None)
+        c = self.nonlocal_constraints[0]
+        if g == g0:
+            return x0 if x0 is not None else np.zeros(c.response.sys.p.size, dtype=c.response.sys.p.dtype)
+        idx = np.arange(g, g0 + 1)
+        h, h1, h2 = self._rows_jet(coef, idx)
+        h = np.maximum(h, 0.0)
+        geom = self.geom.subset(idx)
+        x, _ = c.response.states(geom.s, h, h1, kinematic(geom, h, h1, h2), x0, g == 0, False)
+        return x[-1]
+
+    def index_after(self, coef, g1: int, span_s: float) -> int:
+        """The first grid point more than ``span_s`` seconds after grid point g1 along the
+        feed (the last one if the segment ends sooner)."""
+        from .response import _interval_times
+
+        n = self.geom.s.size
+        a, acc, step = g1, 0.0, 256
+        while a < n - 1:
+            b = min(n - 1, a + step)
+            idx = np.arange(a, b + 1)
+            h, h1, _ = self._rows_jet(coef, idx)
+            dt, _ = _interval_times(self.geom.s[idx], np.maximum(h, 0.0), h1, a == 0, b == n - 1)
+            c = acc + np.cumsum(dt)
+            k = int(np.searchsorted(c, span_s, side="right"))
+            if k < dt.size:
+                return a + k + 1
+            acc, a, step = float(c[-1]), b, step * 2
+        return n - 1
+
     def ratios(self, coef) -> list[Ratios]:
         h, h1, h2 = self.jet(coef)
         return evaluate(self.constraints, self.geom, np.maximum(h, 0.0), h1, h2)
@@ -204,6 +246,9 @@ def contour_feed_cap(prob: Problem, cap: np.ndarray, share: float = 1.0, iterati
         if not c.family.startswith("contour_"):
             continue
         lim = share * c.limit
+        if hasattr(c, "feed_cap"):
+            cap = c.feed_cap(g, cap, lim)
+            continue
         ok = c.static_eps(g, cap) <= lim
         lo, hi = np.zeros_like(cap), cap.copy()
         for _ in range(iterations):
@@ -348,7 +393,8 @@ def _band_eval(band: np.ndarray, start: np.ndarray, coef: np.ndarray) -> np.ndar
 class _Window:
     """The part of the problem that control points lo..hi-1 influence."""
 
-    def __init__(self, prob: Problem, lo: int, hi: int, coef: np.ndarray | None = None):
+    def __init__(self, prob: Problem, lo: int, hi: int, coef: np.ndarray | None = None,
+                 entry: tuple | None = None):
         self.prob, self.lo, self.hi = prob, lo, hi
         w = FEED_DEGREE
         st = prob.band_start
@@ -358,14 +404,15 @@ class _Window:
             # The response model has memory: the window starts at the last grid point its
             # control points do not move (its state is fixed) and reaches past the last one
             # they move by the loops' memory, where the error they cause has died away.
-            x, t = prob.response_states(coef)
             memory = 5.0 / max(self.nonlocal_[0].response.sys.slowest_rate, 1e-9)
             g0 = max(int(self.g[0]) - 1, 0)
             g1 = int(self.g[-1])
-            g_end = int(min(np.searchsorted(t, t[g1] + memory, side="right"), t.size - 1))
+            g_end = prob.index_after(coef, g1, memory)
             self.g = np.arange(g0, max(g_end, g1) + 1)
-            self.x_entry = x[g0]
-            self.at_start, self.at_end = g0 == 0, self.g[-1] == t.size - 1
+            self.x_entry = prob.response_entry(coef, g0, entry)
+            #: the entry state, for the next window of a sweep to start from
+            self.entry = (g0, self.x_entry)
+            self.at_start, self.at_end = g0 == 0, self.g[-1] == prob.geom.s.size - 1
             self.q_start = prob.geom.q[0]
         self.geom = prob.geom.subset(self.g)
         #: the control points the window's grid points depend on (a cache key)
@@ -607,8 +654,12 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
         # re-optimise just the windows that contain a control point marked in ``only``
         starts = [st for st in starts if only[st:min(n, st + window)].any()]
     for sweep in range(sweeps):
+        # Windows go in order of s and a window moves nothing before its entry: each entry
+        # state follows from the last one's (the response model's memory, carried along).
+        entry = None
         for st in starts:
-            win = _Window(prob, st, min(n, st + window), coef)
+            win = _Window(prob, st, min(n, st + window), coef, entry)
+            entry = getattr(win, "entry", None)
             coef = _solve_window(win, coef, max_iter, tol, margin, stats)
         T = prob.time(coef)[0]
         history.append(T)
