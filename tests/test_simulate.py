@@ -34,7 +34,8 @@ def test_circle_radial_error_matches_frequency_response(R, feed):
     th = np.linspace(0, 2 * np.pi * 3, 3 * 720 + 1)
     path = fit_path(np.c_[R * np.cos(th), R * np.sin(th), np.zeros_like(th)], tol_mm=None)
     law = constant_feed_law(path.length_mm, feed, 1e5, 1e7, m.servo_period_s)
-    sim = simulate_segment(m, path, law, tail_s=0.0)
+    sim = simulate_segment(m, path, law, tail_s=0.0, keep_samples=True)
+    assert sim.bin_samples == 1  # a 1 kHz servo: every sample is its own bin
     ax = m.axis("X")
     g = abs(servo.frequency_response(ax.num, ax.den, [feed / R])[0])
     expected = R * (1 - g)
@@ -157,3 +158,46 @@ def test_orientation_overshoot_past_the_end_is_not_contour_error():
     # without the split the whole deviation counts
     full = closest_orientation(path, O)
     np.testing.assert_allclose(full, np.hypot(over, off), rtol=2e-3)
+
+
+def _blade_schedule():
+    res = compute(ROOT / "samples" / "ac5_blade.csv", ROOT / "configs" / "thesis-5axis-ac.yaml",
+                  RunOptions(verify=False))
+    return load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml"), res.schedules[0]
+
+
+def test_chunks_and_bins_keep_the_full_rate_maxima():
+    # the chunked, binned simulation against itself in one chunk at every sample, and the
+    # bins' maxima against the full-rate signals computed from the kept axes
+    from feedopt.simulate import BIN_S, bin_samples, closest_orientation
+
+    m, sc = _blade_schedule()
+    path, law = sc.segment.path, sc.law
+    one = simulate_segment(m, path, law, sc.segment.c_start, keep_samples=True, chunk_samples=10 ** 9)
+    many = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=4096)
+    B = bin_samples(m.servo_period_s)
+    assert B == round(BIN_S / m.servo_period_s) > 1
+    # (each chunk tables the reference on its own stretch of path: the tables' own error,
+    # ~1e-8 of a 20 um error, differs between them)
+    for name, atol in (("contour_mm", 1e-10), ("orientation_rad", 1e-10), ("overshoot_mm", 1e-10),
+                       ("s_ref", 1e-6)):
+        np.testing.assert_allclose(getattr(many, name), getattr(one, name), rtol=1e-5, atol=atol)
+    np.testing.assert_allclose(many.drive_samples, one.drive_samples, rtol=1e-12)
+    for k in one.drive_ratio:
+        np.testing.assert_allclose(many.drive_ratio[k], one.drive_ratio[k], rtol=1e-12)
+    # the filter run in chunks is the filter run once
+    np.testing.assert_allclose(one.q_act, axis_response(m, one.q_cmd, m.servo_period_s), atol=1e-12)
+    # maxima: the whole-path searches (KD-tree seeds) over every sample find the same errors
+    P_act, O_act = m.kinematics.forward(one.q_act)
+    s_all = closest_points(path, P_act)
+    dist = np.linalg.norm(P_act - path.point(s_all), axis=1)
+    inside = (s_all > 0) & (s_all < path.length_mm)
+    assert one.contour_mm.max() == pytest.approx(dist[inside].max(), rel=1e-3)
+    ori_all, _ = closest_orientation(path, O_act, split_ends=True)
+    assert one.orientation_rad.max() == pytest.approx(ori_all.max(), rel=1e-3)
+    # drive ratios by differences of the kept commands
+    jerk = np.abs(np.diff(one.q_cmd[: law.t_s.size - 1], 3, axis=0)) / m.servo_period_s ** 3
+    assert one.drive_ratio["jerk"] == pytest.approx((jerk / m.limit_array("jmax")).max(axis=0), rel=1e-12)
+    assert one.axis_ratio["jerk"].max() == pytest.approx(max(one.drive_ratio["jerk"]), rel=1e-12)
+    # a bin holds B samples: the bins' maxima are the samples' maxima
+    assert one.contour_mm.size == -(-one.n_samples // B)

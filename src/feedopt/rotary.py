@@ -256,8 +256,8 @@ def predicted_errors(sched: RotarySchedule, machine) -> tuple[np.ndarray, np.nda
     the orientation error, from the loops' own response to the commanded q(t) (as the default
     ``response`` tracking model predicts cutting segments; the K1..K3 series over-predicts a
     turn's jerk steps many times over)."""
-    sim = simulate_rotary(machine, sched)
-    return sim.contour_mm, sim.orientation_rad
+    t, th, contour, ori, over, q_hold, q_act = _rotary_samples(machine, sched)
+    return contour, ori
 
 
 # -- blocks -----------------------------------------------------------------------------------
@@ -350,7 +350,18 @@ def simulate_rotary(machine, sched: RotarySchedule, tail_s: float | None = None)
     """The rotary move's commanded q(t) through the servo loops: the tip's distance from its
     still point is the position error, the angle to the closest commanded tool axis the
     orientation error (its part along the turn past the final axis is end overshoot)."""
-    from .simulate import Simulation, axis_response, closest_orientation, drive_ratios, settling_time_s
+    from .simulate import pooled
+
+    t, th_hold, contour, ori, over, q_hold, q_act = _rotary_samples(machine, sched, tail_s)
+    zeros = np.zeros(t.size)
+    return pooled(t, th_hold, zeros, contour, ori, zeros, over, q_hold, q_act, machine,
+                  max(sched.law.s_mm.size - 1, 1))
+
+
+def _rotary_samples(machine, sched: RotarySchedule, tail_s: float | None = None):
+    """Every servo sample of the simulated move: t, θ, tip error, orientation error, its
+    overshoot past the final axis, commanded and actual axes."""
+    from .simulate import axis_response, closest_orientation, settling_time_s
 
     dt = machine.servo_period_s
     law = sched.law
@@ -364,10 +375,7 @@ def simulate_rotary(machine, sched: RotarySchedule, tail_s: float | None = None)
     P_act, O_act = machine.kinematics.forward(q_act)
     contour = np.linalg.norm(P_act - sched.segment.P, axis=1)
     ori, over = closest_orientation(sched.segment.arc, O_act, split_ends=True)
-    ratios, drive_s, per_sample = drive_ratios(machine, q_cmd, law.s_mm)
-    zeros = np.zeros(t.size)
-    return Simulation(t, th_hold, zeros, contour, ori, zeros, ratios, q_hold, q_act, drive_s,
-                      per_sample, over)
+    return t, th_hold, contour, ori, over, q_hold, q_act
 
 
 def rotary_limit_ratios(sim, sched: RotarySchedule, machine) -> dict:

@@ -3,8 +3,10 @@ r"""Time-domain verification: axis commands through each closed loop G(s), true 
 Commands are sampled at the servo period and held (zero-order hold, as a servo drive sees
 them), filtered by the ZOH discretisation of G(s) from rest, followed by a settling tail.
 The actual tool pose comes from forward kinematics; the contour error is the distance to the
-closest point of the reference spline (KD-tree seed, Newton refinement), and past either end
-only the part normal to the end tangent counts; the tangential part is the end overshoot.
+closest point of the reference spline near the commanded one (a local search, then Newton's
+method), and past either end only the part normal to the end tangent counts; the tangential
+part is the end overshoot. Every servo sample is simulated, chunk by chunk; what is kept are
+the maxima over bins of about BIN_S, so memory does not grow with the servo rate.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
-from scipy.spatial import cKDTree
+from scipy.interpolate import CubicHermiteSpline
 
 from .machine import Machine
 from .path import PathSpline
@@ -20,11 +22,14 @@ from .path import PathSpline
 
 @dataclass(frozen=True)
 class Simulation:
-    """Simulated signals of one segment, sampled at the servo period (tail included).
+    """Simulated signals of one segment, as maxima over bins of ``bin_samples`` servo periods
+    (tail included).
 
-    ``s_ref`` is the arc length of the closest reference point of each actual sample,
-    ``contour_mm`` / ``orientation_rad`` the true contour errors, ``overshoot_mm`` the
-    tangential deviation past the path's ends (0 inside), ``t_s`` time from the segment start.
+    Every sample is simulated; a bin keeps its largest contour error (with the arc length
+    ``s_ref`` of the closest reference point at that sample), its largest orientation error,
+    overshoot and drive ratio, so the maxima are those of the full-rate simulation.
+    ``t_s`` / ``s_cmd`` belong to each bin's first sample; ``n_samples`` is the number of
+    servo samples simulated. ``q_cmd`` / ``q_act`` (every sample) only when asked for.
     """
 
     t_s: np.ndarray
@@ -34,12 +39,54 @@ class Simulation:
     orientation_rad: np.ndarray
     overshoot_mm: np.ndarray
     drive_ratio: dict
-    q_cmd: np.ndarray
-    q_act: np.ndarray
+    q_cmd: np.ndarray | None = None
+    q_act: np.ndarray | None = None
     drive_s: np.ndarray | None = None
     drive_samples: np.ndarray | None = None
     #: the tool axis's overshoot past the end orientations (along its last turn), rad
     overshoot_orientation_rad: np.ndarray | None = None
+    #: per bin of the motion (tail excluded), the largest axis ratio of each kind
+    #: (velocity, acceleration, jerk; backward differences of the commands)
+    axis_ratio: dict | None = None
+    bin_samples: int = 1
+    n_samples: int = 0
+
+
+#: servo samples simulated at once: memory stays bounded at any program length
+CHUNK_SAMPLES = 1 << 16
+#: the duration of the bins a simulation keeps its maxima in
+BIN_S = 5e-4
+#: candidates per sample along the path for its closest reference point (then Newton)
+_SEEDS = 17
+#: reference tables per mm of path
+TABLE_PER_MM = 50.0
+#: how far along the path (beyond the position's search) the closest tool axis is sought
+_ORI_REACH_MM = 2.0
+_KINDS = (("velocity", "vmax"), ("acceleration", "amax"), ("jerk", "jmax"))
+
+
+def bin_samples(dt_s: float) -> int:
+    """Servo samples per bin of about BIN_S."""
+    return max(1, int(round(BIN_S / dt_s)))
+
+
+def pool_max(x: np.ndarray, B: int) -> np.ndarray:
+    """Largest value of x (n, ...) in each run of B samples (the last run may be shorter)."""
+    x = np.asarray(x)
+    if B == 1 or x.shape[0] == 0:
+        return x
+    return np.maximum.reduceat(x, np.arange(0, x.shape[0], B), axis=0)
+
+
+def pool_argmax(x: np.ndarray, B: int) -> np.ndarray:
+    """Index of the largest value of x (n,) in each run of B samples."""
+    n = x.shape[0]
+    if B == 1:
+        return np.arange(n)
+    nb = -(-n // B)
+    xp = np.full(nb * B, -np.inf)
+    xp[:n] = x
+    return np.minimum(np.argmax(xp.reshape(nb, B), axis=1) + B * np.arange(nb), n - 1)
 
 
 def settling_time_s(machine: Machine) -> float:
@@ -50,23 +97,47 @@ def settling_time_s(machine: Machine) -> float:
     return 5.0 / min(slow) if slow else 0.0
 
 
+class _Loops:
+    """The axes' closed loops, ZOH-discretised at the servo period and run chunk by chunk
+    from rest: the filter states carry over, so the chunks give what one long filter does."""
+
+    def __init__(self, machine: Machine, q0: np.ndarray):
+        self.dt = machine.servo_period_s
+        self.q0 = np.asarray(q0, dtype=float)
+        self.filters = []
+        for ax in machine.axes:
+            if ax.num is not None:
+                numd, dend, _ = signal.cont2discrete((np.asarray(ax.num), np.asarray(ax.den)), self.dt,
+                                                     method="zoh")
+                b = np.ravel(numd)
+                self.filters.append([b, dend, np.zeros(max(b.size, dend.size) - 1)])
+            else:
+                self.filters.append(None)
+        self.K = [ax.K for ax in machine.axes]
+
+    def step(self, q: np.ndarray, pad_lo: int = 0, pad_hi: int = 0) -> np.ndarray:
+        """Actual positions for the commands of rows [pad_lo, n - pad_hi) of q (n, k); the
+        other rows are neighbours, for the differences of axes given only as K1..K3."""
+        stop = q.shape[0] - pad_hi
+        out = np.empty((stop - pad_lo, q.shape[1]))
+        for j, f in enumerate(self.filters):
+            u = q[:, j] - self.q0[j]
+            if f is not None:
+                y, f[2] = signal.lfilter(f[0], f[1], u[pad_lo:stop], zi=f[2])
+                out[:, j] = y + self.q0[j]
+            else:
+                # only identified K1..K3: y = r - (K1 r' + K2 r'' + K3 r''') by central differences
+                d1 = np.gradient(u, self.dt)
+                d2 = np.gradient(d1, self.dt)
+                d3 = np.gradient(d2, self.dt)
+                K1, K2, K3 = self.K[j]
+                out[:, j] = (u - (K1 * d1 + K2 * d2 + K3 * d3))[pad_lo:stop] + self.q0[j]
+        return out
+
+
 def axis_response(machine: Machine, q_cmd: np.ndarray, dt: float) -> np.ndarray:
     """Actual axis positions for commands q_cmd (n, k) held at the servo period, from rest."""
-    q0 = q_cmd[0]
-    out = np.empty_like(q_cmd)
-    for j, ax in enumerate(machine.axes):
-        u = q_cmd[:, j] - q0[j]
-        if ax.num is not None:
-            numd, dend, _ = signal.cont2discrete((np.asarray(ax.num), np.asarray(ax.den)), dt, method="zoh")
-            out[:, j] = signal.lfilter(np.ravel(numd), dend, u) + q0[j]
-        else:
-            # only identified K1..K3: y = r - (K1 r' + K2 r'' + K3 r''') with central differences
-            d1 = np.gradient(u, dt)
-            d2 = np.gradient(d1, dt)
-            d3 = np.gradient(d2, dt)
-            K1, K2, K3 = ax.K
-            out[:, j] = u - (K1 * d1 + K2 * d2 + K3 * d3) + q0[j]
-    return out
+    return _Loops(machine, q_cmd[0]).step(q_cmd)
 
 
 def _hermite3(x, y, dy, xq):
@@ -79,72 +150,123 @@ def _hermite3(x, y, dy, xq):
     return h00 * y[i] + h10 * h * dy[i] + h01 * y[i + 1] + h11 * h * dy[i + 1]
 
 
-def closest_points(path: PathSpline, X: np.ndarray, samples_per_mm: float = 50.0) -> np.ndarray:
-    """Arc length of the closest point of the spline to every row of X (n, 3).
+class _Reference:
+    """The reference spline's tooltip and tool axis near a stretch of path, as cubic Hermite
+    tables of each jet order (value, first and second derivative in s) on a dense s grid:
+    closest-point searches evaluate them instead of the splines."""
 
-    A KD-tree over a dense table of the spline seeds each point; Newton's method on the
-    squared distance refines it, with P, P', P'' interpolated from the table (Hermite), which
-    is far cheaper than inverting arc length for every sample.
-    """
-    n = int(max(200, min(2_000_000, path.length_mm * samples_per_mm)))
-    s_grid = np.linspace(0.0, path.length_mm, n)
-    J = path.position(s_grid)
-    _, idx = cKDTree(J[0]).query(X)
-    s = s_grid[idx]
+    def __init__(self, path: PathSpline, s_lo: float, s_hi: float, five_axis: bool,
+                 per_mm: float = TABLE_PER_MM, extra_s: np.ndarray | None = None, positions: bool = True):
+        s_lo, s_hi = max(0.0, s_lo), min(path.length_mm, s_hi)
+        n = int(max(16, np.ceil((s_hi - s_lo) * per_mm) + 1))
+        s = np.linspace(s_lo, s_hi, n)
+        if extra_s is not None and extra_s.size:
+            s = np.unique(np.concatenate([s, extra_s[(extra_s > s_lo) & (extra_s < s_hi)]]))
+            s = s[np.concatenate([[True], np.diff(s) > 1e-9 * max(1.0, s_hi)])]
+        if s.size < 2:
+            s = np.array([s_lo, max(s_hi, s_lo + 1e-9)])
+        self.lo, self.hi = float(s[0]), float(s[-1])
+        self.P = self.O = None
+        if positions:
+            J = path.position(s)
+            self.P = [CubicHermiteSpline(s, J[k], J[k + 1]) for k in range(3)]
+        if five_axis:
+            Oj = path.orientation(s)
+            self.O = [CubicHermiteSpline(s, Oj[k], Oj[k + 1]) for k in range(3)]
+
+
+def _local_closest(f0, x: np.ndarray, seed: np.ndarray, radius: np.ndarray, lo: float, hi: float
+                   ) -> np.ndarray:
+    """The arc length in [seed - radius, seed + radius] whose f0 is nearest to x (n, 3), on
+    _SEEDS candidates (for Newton's method to refine)."""
+    u = np.linspace(-1.0, 1.0, _SEEDS)
+    cand = np.clip(seed[:, None] + radius[:, None] * u, lo, hi)
+    d = f0(cand.ravel()).reshape(cand.shape + (3,)) - x[:, None, :]
+    k = np.argmin(np.einsum("nkj,nkj->nk", d, d), axis=1)
+    return cand[np.arange(seed.size), k]
+
+
+def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Arc length of the closest reference point to every row of X, near ``seed``."""
+    s = _local_closest(ref.P[0], X, seed, radius, ref.lo, ref.hi)
     for _ in range(4):
-        P = _hermite3(s_grid, J[0], J[1], s)
-        P1 = _hermite3(s_grid, J[1], J[2], s)
-        P2 = _hermite3(s_grid, J[2], J[3], s)
+        P, P1, P2 = (f(s) for f in ref.P)
         d = X - P
         num = np.einsum("ij,ij->i", d, P1)
         den = np.einsum("ij,ij->i", P1, P1) - np.einsum("ij,ij->i", d, P2)
-        s = np.clip(s + num / np.where(np.abs(den) > 1e-9, den, 1e-9), 0.0, path.length_mm)
+        s = np.clip(s + num / np.where(np.abs(den) > 1e-9, den, 1e-9), ref.lo, ref.hi)
     return s
 
 
-def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float = 50.0,
+def _closest_orientation(ref: _Reference, O: np.ndarray, seed: np.ndarray, radius: np.ndarray):
+    """Angle [rad] from every tool axis in O (n, 3) to the closest reference axis near
+    ``seed``, and that reference point's arc length and turn direction."""
+    s = s0 = _local_closest(ref.O[0], O, seed, radius, ref.lo, ref.hi)
+    lo, hi = s - radius / (_SEEDS - 1) * 2, s + radius / (_SEEDS - 1) * 2
+    for _ in range(4):
+        g1 = np.einsum("ni,ni->n", O, ref.O[1](s))
+        g2 = np.einsum("ni,ni->n", O, ref.O[2](s))
+        # g2 < 0 near a maximum of the dot product; elsewhere keep the candidate
+        step = np.where(g2 < 0, -g1 / np.where(g2 < 0, g2, -1.0), 0.0)
+        s = np.clip(s + step, np.maximum(lo, ref.lo), np.minimum(hi, ref.hi))
+    def angle(s):
+        O_ref = ref.O[0](s)
+        O_ref /= np.linalg.norm(O_ref, axis=1, keepdims=True)
+        return np.arctan2(np.linalg.norm(np.cross(O, O_ref), axis=1), np.einsum("ni,ni->n", O, O_ref))
+
+    ang, ang0 = angle(s), angle(s0)
+    # never worse than the best candidate (Newton's method can leave a flat maximum)
+    s = np.where(ang0 < ang, s0, s)
+    return np.minimum(ang, ang0), s, ref.O[1](s)
+
+
+def closest_points(path: PathSpline, X: np.ndarray, samples_per_mm: float = TABLE_PER_MM) -> np.ndarray:
+    """Arc length of the closest point of the whole spline to every row of X (n, 3)."""
+    from scipy.spatial import cKDTree
+
+    ref = _Reference(path, 0.0, path.length_mm, False, samples_per_mm)
+    grid = np.linspace(ref.lo, ref.hi, int(max(200, path.length_mm * samples_per_mm)))
+    _, idx = cKDTree(ref.P[0](grid)).query(X)
+    step = np.full(X.shape[0], 2.0 * (grid[1] - grid[0]))
+    return _closest_points(ref, X, grid[idx], step)
+
+
+def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float = TABLE_PER_MM,
                         split_ends: bool = False):
-    """Angle [rad] from every tool axis in O (n, 3) to the closest reference tool axis.
+    """Angle [rad] from every tool axis in O (n, 3) to the closest reference tool axis of the
+    whole path (a table seeds the search).
 
     With ``split_ends``, returns (contour, overshoot): where the closest reference axis is
     that of an end of the path, only the part of the deviation normal to the direction in
     which the tool axis turns there is contour error; the part along it is end overshoot
     (the loops overshoot the final orientation as they do the end point).
     """
-    n = int(max(200, min(2_000_000, path.length_mm * samples_per_mm)))
-    s_grid = np.linspace(0.0, path.length_mm, n)
-    O_grid = path.orientation(s_grid)[0]
-    _, idx = cKDTree(O_grid).query(O)
-    # The table seeds the search; where the tool axis turns fast, one table step is many
-    # mrad, so Newton's method on d/ds (O . O_ref(s)) = 0 finds the closest axis between.
-    lo = s_grid[np.maximum(idx - 1, 0)]
-    hi = s_grid[np.minimum(idx + 1, n - 1)]
-    s = s_grid[idx]
-    for _ in range(4):
-        jet = path.orientation(s)
-        g1 = np.einsum("ni,ni->n", O, jet[1])
-        g2 = np.einsum("ni,ni->n", O, jet[2])
-        # g2 < 0 near a maximum of the dot product; elsewhere step halfway toward it
-        step = np.where(g2 < 0, -g1 / np.where(g2 < 0, g2, -1.0), 0.0)
-        s = np.clip(s + step, lo, hi)
-    jet = path.orientation(s)
-    O_ref = jet[0]
-    cross = np.linalg.norm(np.cross(O, O_ref), axis=1)
-    ang = np.arctan2(cross, np.einsum("ni,ni->n", O, O_ref))
-    # never worse than the table's own nearest axis
-    chord = np.linalg.norm(O - O_grid[idx], axis=1)
-    ang = np.minimum(ang, 2.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0)))
+    from scipy.spatial import cKDTree
+
+    ref = _Reference(path, 0.0, path.length_mm, True, samples_per_mm, positions=False)
+    grid = np.linspace(ref.lo, ref.hi, int(max(200, path.length_mm * samples_per_mm)))
+    O = np.asarray(O, dtype=float)
+    _, idx = cKDTree(ref.O[0](grid)).query(O)
+    step = np.full(O.shape[0], 2.0 * (grid[1] - grid[0]))
+    ang, s, turn = _closest_orientation(ref, O, grid[idx], step)
     if not split_ends:
         return ang
-    at_end = (s <= 0.0) | (s >= path.length_mm)
+    return _split_orientation_ends(ref, O, ang, s, turn, path.length_mm)
+
+
+def _split_orientation_ends(ref, O, ang, s, turn, length_mm):
+    at_end = (s <= 0.0) | (s >= length_mm)
     over = np.zeros_like(ang)
     if at_end.any():
-        turn = jet[1][at_end]
-        norm = np.linalg.norm(turn, axis=1, keepdims=True)
-        turn = np.where(norm > 1e-12, turn / np.maximum(norm, 1e-300), 0.0)
-        dev = O[at_end] - O_ref[at_end]
-        along = np.einsum("ni,ni->n", dev, turn)
-        normal = np.linalg.norm(dev - along[:, None] * turn, axis=1)
+        t = turn[at_end]
+        norm = np.linalg.norm(t, axis=1, keepdims=True)
+        t = np.where(norm > 1e-12, t / np.maximum(norm, 1e-300), 0.0)
+        O_ref = ref.O[0](s[at_end])
+        O_ref /= np.linalg.norm(O_ref, axis=1, keepdims=True)
+        dev = O[at_end] - O_ref
+        along = np.einsum("ni,ni->n", dev, t)
+        normal = np.linalg.norm(dev - along[:, None] * t, axis=1)
+        ang = ang.copy()
         ang[at_end] = np.minimum(ang[at_end], 2.0 * np.arcsin(np.clip(normal / 2.0, 0.0, 1.0)))
         over[at_end] = np.abs(along)
     return ang, over
@@ -154,82 +276,209 @@ def axes_table(machine: Machine, path: PathSpline, c_start=None, per_mm: float =
     """q(s) as a function: quintic Hermite through q, q', q'' tabulated on a dense s grid.
 
     Evaluating the splines and inverse kinematics at every servo sample is the cost of a
-    simulation; the table makes it a few multiplications (error ~ (Δs)^6 q^(6)).
+    simulation; the table makes it a few multiplications (error ~ (Δs)^6 q^(6)). The table is
+    built piece by piece, where the samples asked for lie (a simulation asks in order of s),
+    so that its memory does not grow with the path's length.
     """
-    from .feed import quintic_hermite
-    from .kinematics import axes_jet
+    return _AxesTable(machine, path, c_start, per_mm)
 
+
+class _AxesTable:
+    #: table rows built at once (at least the stretch asked for)
+    PIECE_ROWS = 40_000
+
+    def __init__(self, machine: Machine, path: PathSpline, c_start, per_mm: float):
+        from .kinematics import BranchPlan
+
+        self.kin, self.path, self.c_start = machine.kinematics, path, c_start
+        self.s_all = table_points(path, c_start, per_mm)
+        self.plan = c_start if isinstance(c_start, BranchPlan) else None
+        self.piece = None  # (first row, last row, s, jets)
+
+    def _build(self, i0: int, i1: int):
+        from dataclasses import replace
+
+        from .kinematics import axes_jet
+
+        s = self.s_all[i0:i1 + 1]
+        kin, c0 = self.kin, self.c_start
+        if self.plan is not None and not self.plan.events:
+            # one branch all along: the C turn at this piece's start continues the last piece's
+            kin, c0 = replace(kin, tilt_sign=self.plan.sign0), self.plan.c0
+        pc = self.piece
+        if (self.plan is None or not self.plan.events) and pc is not None and pc[0] <= i0 <= pc[1]:
+            c0 = float(self(np.array([s[0]]))[0, -1])
+        if self.plan is not None and self.plan.events:
+            qj, _ = axes_jet(kin, self.path.position(s), self.path.orientation(s), c_start=self.plan, s=s)
+        else:
+            qj, _ = axes_jet(kin, self.path.position(s), self.path.orientation(s), c_start=c0)
+        self.piece = (i0, i1, s, qj[:3].copy())
+
+    def __call__(self, s):
+        from .feed import quintic_hermite
+
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.path.length_mm)
+        n = self.s_all.size
+        i0 = int(np.clip(np.searchsorted(self.s_all, s.min(), side="right") - 1, 0, n - 2))
+        i1 = int(np.clip(np.searchsorted(self.s_all, s.max(), side="left"), i0 + 1, n - 1))
+        pc = self.piece
+        if pc is None or i0 < pc[0] or i1 > pc[1]:
+            # (a new piece overlaps the last one, whose C it continues)
+            start = i0 if pc is None or i0 < pc[0] else max(pc[0], min(i0, pc[1] - 1))
+            self._build(start, min(n - 1, max(i1, start + self.PIECE_ROWS)))
+            pc = self.piece
+        _, _, st, qj = pc
+        return np.column_stack([quintic_hermite(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s)
+                                for k in range(qj.shape[-1])])
+
+
+def table_points(path: PathSpline, c_start=None, per_mm: float = 50.0) -> np.ndarray:
+    """A dense s grid with the path's own points and quarter points between them (a short
+    chord with a large rotary step is a feature far narrower than the grid step)."""
     n = int(max(200, min(2_000_000, path.length_mm * per_mm)))
     s_tab = np.linspace(0.0, path.length_mm, n)
     fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
     if fit is not None and fit.size > 1:
-        # A short chord with a large rotary step is a feature far narrower than the table
-        # step: the path's own points and quarter points between them join the table.
         quarters = fit[:-1, None] + np.diff(fit)[:, None] * np.array([0.0, 0.25, 0.5, 0.75])
         s_tab = np.unique(np.concatenate([s_tab, quarters.ravel(), fit[-1:],
                                           getattr(c_start, "feature_s", np.zeros(0))]))
-    qj, _ = axes_jet(machine.kinematics, path.position(s_tab), path.orientation(s_tab), c_start=c_start)
-
-    def q_of_s(s):
-        s = np.clip(np.asarray(s, dtype=float), 0.0, path.length_mm)
-        return np.column_stack([quintic_hermite(s_tab, qj[0][:, k], qj[1][:, k], qj[2][:, k], s)
-                                for k in range(qj.shape[-1])])
-
-    return q_of_s
+    return s_tab
 
 
-def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail_s: float | None = None
-                     ) -> Simulation:
-    """Simulate one segment's time law through the servo loops and measure true errors."""
+def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail_s: float | None = None,
+                     keep_samples: bool = False, chunk_samples: int = CHUNK_SAMPLES) -> Simulation:
+    """Simulate one segment's time law through the servo loops and measure true errors.
+
+    The samples (the law's, then a settling tail holding the last command) run in chunks of
+    ``chunk_samples``; ``keep_samples`` also returns the commanded and actual axes at every
+    sample (memory grows with the servo rate then).
+    """
     dt = machine.servo_period_s
     kin = machine.kinematics
-    s_cmd = law.s_mm
-    q_cmd = axes_table(machine, path, c_start)(s_cmd)
+    B = bin_samples(dt)
+    chunk = max(B, (int(chunk_samples) // B) * B)
+    n_law = law.s_mm.size
+    m = max(n_law - 1, 1)  # motion samples: the last sits at the exact end time, off the period
     tail = settling_time_s(machine) if tail_s is None else tail_s
-    n_tail = int(np.ceil(tail / dt))
-    t = np.concatenate([law.t_s, law.t_s[-1] + dt * np.arange(1, n_tail + 1)])
-    q_hold = np.vstack([q_cmd, np.repeat(q_cmd[-1:], n_tail, axis=0)])
-    s_hold = np.concatenate([s_cmd, np.full(n_tail, s_cmd[-1])])
-    q_act = axis_response(machine, q_hold, dt)
-    P_act, O_act = kin.forward(q_act)
-    s_ref = closest_points(path, P_act)
-    s_tab = np.linspace(0.0, path.length_mm, int(max(200, min(2_000_000, path.length_mm * 50.0))))
-    Jt = path.position(s_tab)
-    P_ref = _hermite3(s_tab, Jt[0], Jt[1], s_ref)
-    T_ref = _hermite3(s_tab, Jt[1], Jt[2], s_ref)
-    T_ref /= np.linalg.norm(T_ref, axis=1, keepdims=True)
-    dev = P_act - P_ref
-    along = np.einsum("ij,ij->i", dev, T_ref)
-    at_end = (s_ref <= 0.0) | (s_ref >= path.length_mm)
-    normal = dev - along[:, None] * T_ref
-    contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
-    overshoot = np.where(at_end, np.abs(along), 0.0)
-    if kin.five_axis:
-        ori, ori_over = closest_orientation(path, O_act, split_ends=True)
-    else:
-        ori = ori_over = np.zeros(t.size)
-    ratios, drive_s, per_sample = drive_ratios(machine, q_cmd, s_cmd)
-    return Simulation(t, s_hold, s_ref, contour, ori, overshoot, ratios, q_hold, q_act, drive_s, per_sample,
-                      ori_over)
+    n = n_law + int(np.ceil(tail / dt))
+    L = path.length_mm
+    q_of_s = axes_table(machine, path, c_start)
+    extra = table_points(path, c_start, 0.0)
 
+    def s_at(a, b):
+        out = np.full(b - a, law.s_mm[-1])
+        k = min(b, n_law)
+        if k > a:
+            out[: k - a] = law.s_mm[a:k]
+        return out
 
-def drive_ratios(machine: Machine, q_cmd: np.ndarray, s_cmd: np.ndarray):
-    """Drive signals of sampled commands, by finite differences at the servo period: per kind
-    the largest ratio of each axis, the arc length each sample's ratios belong to, and the
-    largest ratio per sample."""
-    dt = machine.servo_period_s
-    ratios = {}
-    qc = q_cmd[:-1]  # the last sample sits at the exact end time, off the period grid
-    per_sample = np.zeros(max(qc.shape[0] - 3, 1))
-    for order, field in ((1, "vmax"), (2, "amax"), (3, "jmax")):
-        name = {"vmax": "velocity", "amax": "acceleration", "jmax": "jerk"}[field]
-        if qc.shape[0] > order + 1:
-            r = np.abs(np.diff(qc, order, axis=0) / dt ** order) / machine.limit_array(field)
-            ratios[name] = r.max(axis=0)
-            m = r.max(axis=1)[: per_sample.size]
-            per_sample[: m.size] = np.maximum(per_sample[: m.size], m)
+    def t_at(idx):
+        return np.where(idx < n_law, law.t_s[np.minimum(idx, n_law - 1)],
+                        law.t_s[-1] + dt * (idx - n_law + 1))
+
+    q_first = q_of_s(law.s_mm[:1])
+    loops = _Loops(machine, q_first[0])
+    series = any(f is None for f in loops.filters)
+    lim = {kind: machine.limit_array(field) for kind, field in _KINDS}
+    parts = {k: [] for k in ("t", "s_cmd", "s_ref", "pos", "ori", "over", "ori_over", "drive", "drive_s")}
+    axis_bins = {kind: [] for kind, _ in _KINDS}
+    drive_axis = {kind: np.zeros(len(machine.axes)) for kind, _ in _KINDS}
+    carry = None  # the last three commands of the previous chunk, for backward differences
+    kept_cmd, kept_act = [], []
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
+        s_c = s_at(a - pad_lo, b + pad_hi)
+        q_ext = q_of_s(s_c)
+        q_act = loops.step(q_ext, pad_lo, pad_hi)
+        q_cmd, s_c = q_ext[pad_lo: q_ext.shape[0] - pad_hi], s_c[pad_lo: s_c.size - pad_hi]
+        if keep_samples:
+            kept_cmd.append(q_cmd)
+            kept_act.append(q_act)
+        P_act, O_act = kin.forward(q_act)
+        P_cmd, O_cmd = kin.forward(q_cmd)
+        # the closest reference point lies within the tracking error of the commanded one,
+        # in space; along the path a few times that, as long as the path does not fold back
+        lag = np.linalg.norm(P_act - P_cmd, axis=1)
+        r_pos = 4.0 * lag + 1e-3
+        reach = float(r_pos.max()) + _ORI_REACH_MM
+        ref = _Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
+                         extra_s=extra)
+        s_ref = _closest_points(ref, P_act, s_c, r_pos)
+        Jp = [f(s_ref) for f in ref.P[:2]]
+        T_ref = Jp[1] / np.linalg.norm(Jp[1], axis=1, keepdims=True)
+        dev = P_act - Jp[0]
+        along = np.einsum("ij,ij->i", dev, T_ref)
+        at_end = (s_ref <= 0.0) | (s_ref >= L)
+        normal = dev - along[:, None] * T_ref
+        contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
+        overshoot = np.where(at_end, np.abs(along), 0.0)
+        if kin.five_axis:
+            # the tool axis lags by about its angle over its turn rate along the path; where
+            # it barely turns, any point nearby is about as close
+            ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act, O_cmd), -1.0, 1.0))
+            rate = np.linalg.norm(ref.O[1](s_c), axis=1)
+            r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos + _ORI_REACH_MM)
+            ang, s_o, turn = _closest_orientation(ref, O_act, s_c, r_ori)
+            ori, ori_over = _split_orientation_ends(ref, O_act, ang, s_o, turn, L)
         else:
-            ratios[name] = np.zeros(qc.shape[1])
-    # the sample a difference of order 3 is centred on
-    drive_s = s_cmd[1: 1 + per_sample.size] if s_cmd.size > 1 else s_cmd[:1]
-    return ratios, drive_s, per_sample
+            ori = ori_over = np.zeros(b - a)
+        k = pool_argmax(contour, B)
+        parts["t"].append(t_at(np.arange(a, b, B)))
+        parts["s_cmd"].append(s_c[::B])
+        parts["s_ref"].append(s_ref[k])
+        parts["pos"].append(contour[k])
+        parts["ori"].append(pool_max(ori, B))
+        parts["over"].append(pool_max(overshoot, B))
+        parts["ori_over"].append(pool_max(ori_over, B))
+        # drive ratios of the motion's commands: backward differences at the servo period
+        mb = min(b, m) - a
+        if mb > 0:
+            qm = q_cmd[:mb] if carry is None else np.vstack([carry, q_cmd[:mb]])
+            off = 0 if carry is None else carry.shape[0]
+            worst = np.zeros(mb)
+            for order, (kind, _) in enumerate(_KINDS, start=1):
+                r = np.zeros((mb, qm.shape[1]))
+                if qm.shape[0] > order:
+                    d = np.abs(np.diff(qm, order, axis=0)) / dt ** order / lim[kind]
+                    # row i of d is the difference ending at sample i + order of qm
+                    first = max(off - order, 0)
+                    rows = d[first:]
+                    r[mb - rows.shape[0]:] = rows
+                drive_axis[kind] = np.maximum(drive_axis[kind], r.max(axis=0))
+                per = r.max(axis=1)
+                axis_bins[kind].append(pool_max(per, B))
+                worst = np.maximum(worst, per)
+            parts["drive"].append(pool_max(worst, B))
+            parts["drive_s"].append(s_c[:mb][::B])
+            carry = qm[-3:]
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    return Simulation(cat["t"], cat["s_cmd"], cat["s_ref"], cat["pos"], cat["ori"], cat["over"], drive_axis,
+                      np.vstack(kept_cmd) if keep_samples else None,
+                      np.vstack(kept_act) if keep_samples else None,
+                      cat["drive_s"], cat["drive"], cat["ori_over"],
+                      {k: np.concatenate(v) if v else np.zeros(0) for k, v in axis_bins.items()}, B, n)
+
+
+def pooled(t, s_cmd, s_ref, contour, ori, overshoot, ori_over, q_cmd, q_act, machine: Machine, n_motion: int,
+           keep_samples: bool = False) -> Simulation:
+    """A :class:`Simulation` from full-rate signals of a short move (rotary moves)."""
+    dt = machine.servo_period_s
+    B = bin_samples(dt)
+    k = pool_argmax(contour, B)
+    qm = q_cmd[:n_motion]
+    drive_axis, axis_bins = {}, {}
+    worst = np.zeros(qm.shape[0])
+    for order, (kind, field) in enumerate(_KINDS, start=1):
+        r = np.zeros(qm.shape)
+        if qm.shape[0] > order:
+            r[order:] = np.abs(np.diff(qm, order, axis=0)) / dt ** order / machine.limit_array(field)
+        drive_axis[kind] = r.max(axis=0) if r.size else np.zeros(qm.shape[1])
+        per = r.max(axis=1) if r.size else np.zeros(0)
+        axis_bins[kind] = pool_max(per, B)
+        worst = np.maximum(worst, per)
+    return Simulation(np.asarray(t)[::B], np.asarray(s_cmd)[::B], np.asarray(s_ref)[k], contour[k],
+                      pool_max(ori, B), pool_max(overshoot, B), drive_axis,
+                      q_cmd if keep_samples else None, q_act if keep_samples else None,
+                      np.asarray(s_cmd)[:n_motion][::B], pool_max(worst, B), pool_max(ori_over, B),
+                      axis_bins, B, int(np.asarray(t).size))

@@ -19,39 +19,45 @@ FREE_MARGIN = 0.10
 
 
 def limit_ratios(sim, law, machine: Machine, feed_cap=None) -> dict:
-    """Per servo sample of the motion (tail excluded), the ratio value/limit of every limit
-    family: axis v/a/j (largest over the axes), tangential v/a/j, the programmed-feed cap,
-    simulated contour and orientation errors. Differences of order k are taken backward, so
-    sample i sees the motion up to i."""
+    """Per bin of the simulation's motion (tail excluded; ``sim.bin_samples`` servo samples a
+    bin), the largest ratio value/limit of every limit family in it: axis v/a/j (largest over
+    the axes), tangential v/a/j, the programmed-feed cap, simulated contour and orientation
+    errors. Differences of order k are taken backward, so sample i sees the motion up to i."""
+    from .simulate import pool_max
+
     dt = machine.servo_period_s
+    B = sim.bin_samples
     m = max(law.t_s.size - 1, 1)  # the last sample sits at the exact end time, off the period
+    nb = -(-m // B)
     out = {}
 
-    def diffs(x, limits, name):
-        for k, kind in ((1, "velocity"), (2, "acceleration"), (3, "jerk")):
-            r = np.zeros(m)
-            if x.shape[0] > k:
-                d = np.abs(np.diff(x, k, axis=0)) / dt ** k / limits[k - 1]
-                d = d.max(axis=1) if d.ndim > 1 else d
-                r[k:k + d.size] = d[: m - k]
-            out[f"{name}.{kind}"] = r
+    def fit(x):
+        r = np.zeros(nb)
+        r[: min(nb, x.size)] = x[:nb]
+        return r
 
-    qc = sim.q_cmd[:m]
-    diffs(qc, [machine.limit_array(f) for f in ("vmax", "amax", "jmax")], "axis")
+    for kind in ("velocity", "acceleration", "jerk"):
+        out[f"axis.{kind}"] = fit(sim.axis_ratio[kind])
     t = machine.tangential
-    diffs(law.s_mm[:m], [t.vmax, t.amax, t.jmax], "tangential")
+    s = law.s_mm[:m]
+    for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)), start=1):
+        r = np.zeros(m)
+        if s.size > k:
+            r[k:] = np.abs(np.diff(s, k)) / dt ** k / lim
+        out[f"tangential.{kind}"] = fit(pool_max(r, B))
     if feed_cap is not None:
-        cap = feed_cap(law.s_mm[:m]) if callable(feed_cap) else np.broadcast_to(feed_cap, (m,))
+        cap = feed_cap(s) if callable(feed_cap) else np.broadcast_to(feed_cap, (m,))
         with np.errstate(divide="ignore", invalid="ignore"):
-            out["programmed_feed"] = np.where(np.isfinite(cap) & (cap > 0), law.feed_mm_s[:m] / cap, 0.0)
-    out["contour_position"] = sim.contour_mm[:m] / machine.contour_position_mm
+            r = np.where(np.isfinite(cap) & (cap > 0), law.feed_mm_s[:m] / cap, 0.0)
+        out["programmed_feed"] = fit(pool_max(r, B))
+    out["contour_position"] = fit(sim.contour_mm / machine.contour_position_mm)
     if np.isfinite(machine.contour_orientation_rad):
-        out["contour_orientation"] = sim.orientation_rad[:m] / machine.contour_orientation_rad
+        out["contour_orientation"] = fit(sim.orientation_rad / machine.contour_orientation_rad)
     return out
 
 
 def free_time(ratios: dict) -> tuple[int, int]:
-    """Samples in which no limit is within FREE_MARGIN of binding, and all samples."""
+    """Bins in which no limit is within FREE_MARGIN of binding, and all bins."""
     stack = np.max(np.column_stack(list(ratios.values())), axis=1)
     return int(np.sum(stack < 1.0 - FREE_MARGIN)), int(stack.size)
 
@@ -76,28 +82,37 @@ def _grid_max(grid_s: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: float | None = None
-                     ) -> Verification:
-    """Simulate every scheduled segment and compare with the limits and the predictions."""
+def simulate_schedule(machine: Machine, sc):
+    """The servo simulation of one schedule: a cutting segment's or an orientation-only move's."""
+    if getattr(sc, "rotary", False):
+        from .rotary import simulate_rotary
+
+        return simulate_rotary(machine, sc)
+    return simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+
+
+def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: float | None = None,
+                     sims_given: list | None = None) -> Verification:
+    """Simulate every scheduled segment and compare with the limits and the predictions
+    (``sims_given``: the schedules' simulations, already made)."""
     sims, rp, ro, rd = [], [], [], []
     free_n = total_n = 0
     worst = {"position": 0.0, "orientation": 0.0, "overshoot": 0.0, "overshoot_orientation": 0.0}
     drive = {"velocity": 0.0, "acceleration": 0.0, "jerk": 0.0}
     fid_max, fid_sq, fid_n, fid_where = 0.0, 0.0, 0, None
     s_off = 0.0
-    for sc in schedules:
+    for i, sc in enumerate(schedules):
+        sim = sims_given[i] if sims_given is not None else simulate_schedule(machine, sc)
         if getattr(sc, "rotary", False):
             # an orientation-only move (rotary.py): its own commanded q(t), no optimizer grid
-            from .rotary import rotary_limit_ratios, simulate_rotary
+            from .rotary import rotary_limit_ratios
 
-            sim = simulate_rotary(machine, sc)
             fn, tn = free_time(rotary_limit_ratios(sim, sc, machine))
             lim_o = machine.contour_orientation_rad
             rp.append(np.array([sim.contour_mm.max() / machine.contour_position_mm]))
             ro.append(np.array([sim.orientation_rad.max() / lim_o if np.isfinite(lim_o) else 0.0]))
             rd.append(np.array([sim.drive_samples.max()]))
         else:
-            sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
             cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
             fn, tn = free_time(limit_ratios(sim, sc.law, machine, cap))
             g = sc.problem.geom.s
@@ -188,14 +203,16 @@ def block_maxima(t_edges: np.ndarray, sim) -> tuple[np.ndarray, np.ndarray]:
 
 
 def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
-              end_overshoot_limit_mm: float | None = None) -> tuple[dict, list]:
+              end_overshoot_limit_mm: float | None = None, first_sims: list | None = None
+              ) -> tuple[dict, list]:
     """Make the schedule hold on the servo simulation, and as fast as the simulation allows.
 
     Simulate; where the true contour error (or a drive signal) exceeds its limit, tighten that
     limit locally by the measured ratio and re-optimise only the windows concerned. Where the
     analytic model proves pessimistic (simulated error well inside the limit where the model
     binds), relax its limit locally by the measured slack, at most 2x a round, and re-optimise.
-    Repeat for ``rounds_max`` rounds; the fastest schedule the simulation accepted is
+    Repeat for ``rounds_max`` rounds (``first_sims``: the first round's simulations, already
+    made); the fastest schedule the simulation accepted is
     kept (the optimised one, if none passed, is reported as failing). Returns the verified
     figures and the simulations of the schedule kept.
     """
@@ -203,7 +220,7 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
     from .optimize import GRID_PER_SPAN, _support_min, restore, solve
 
     unverified = float(sum(sc.duration_s for sc in scheds))
-    ver = verify_schedules(machine, scheds, end_overshoot_limit_mm)
+    ver = verify_schedules(machine, scheds, end_overshoot_limit_mm, first_sims)
     first_ok = bool(ver.summary["ok"])
     best = (unverified, _snapshot(scheds), ver) if first_ok else None
     rounds = tightened = relaxed = 0
