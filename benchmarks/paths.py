@@ -37,3 +37,31 @@ def write_csv(path: Path, P: np.ndarray, O: np.ndarray, feed_mm_min: float = 300
         for p, o in zip(P, O)]
     path.write_text("\n".join(rows) + "\n")
     return path
+
+
+def write_ngc_passes(path: Path, passes: list, machine_file: Path, feed_mm_min: float = 3000.0,
+                     clearance_mm: float = 5.0) -> Path:
+    """A G-code program in machine axes (X Y Z A C, as a post writes for the table machine)
+    of several passes, each reached by rapids from a clearance height: segments that
+    `run --jobs` can schedule in parallel."""
+    from feedopt.machine import load_machine
+
+    kin = load_machine(machine_file).kinematics
+    g = ["%", "(feedopt benchmark: passes joined by rapids)", "G21 G90 G94 G17"]
+    c_prev = None
+    for P, O in passes:
+        q = kin.inverse(P, O, c_start=c_prev).q
+        c_prev = float(q[-1, -1])
+        names = kin.axis_names
+        word = lambda row: " ".join(f"{n}{np.degrees(v) if n in kin.rotary_names else v:.6f}"  # noqa: E731
+                                    for n, v in zip(names, row))
+        above = q[0].copy()
+        above[2] += clearance_mm
+        g += [f"G0 {word(above)}", f"G0 {word(q[0])}", f"G1 F{feed_mm_min:g}"]
+        g += [word(row) for row in q[1:]]
+        top = q[-1].copy()
+        top[2] += clearance_mm
+        g.append(f"G0 {word(top)}")
+    g += ["M30", "%"]
+    path.write_text("\n".join(g) + "\n")
+    return path

@@ -180,9 +180,12 @@ def _make_run_options(fmt=None, tcp=None, *, axis_precision, feed_precision, lin
 @click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
               help="Directory for <stem>.nc, <stem>.blocks.csv and <stem>.summary.json.")
 @_run_options
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Worker processes for the program's segments (between rapids and corners); "
+                   "the files written are the same for any number.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def run(input_path, machine_path, outdir, as_json, quiet, **kw):
+def run(input_path, machine_path, outdir, jobs, as_json, quiet, **kw):
     """Optimise the feed along INPUT for MACHINE and write the NC program and reports.
 
     INPUT is a CSV of tool poses (x,y,z[,i,j,k]), APT CL data or G-code. MACHINE may
@@ -195,7 +198,9 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
     from .io.reports import dumps
     from .pipeline import run as run_pipeline
 
-    opts = _make_run_options(**kw)
+    from dataclasses import replace
+
+    opts = replace(_make_run_options(**kw), jobs=jobs)
     try:
         summary = run_pipeline(input_path, machine_path, outdir, opts)
     except FeedoptError as exc:

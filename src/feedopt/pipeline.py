@@ -325,6 +325,9 @@ class RunOptions:
     #: analytic contour model: None keeps the machine file's ``contour.model``; "series"
     #: (K1..K3 through the Jacobians) or "two-axis" (Dong's steady circle, xy/xyz machines)
     contour_model: str | None = None
+    #: worker processes for the segments of one program (between rapids and corners each
+    #: segment is its own problem); the files written are the same for any number
+    jobs: int = 1
     #: put the run's wall time (``runtime_s``) and a UTC time stamp into the written summary;
     #: without it, the same inputs and options give byte-identical files
     stamp: bool = False
@@ -344,33 +347,68 @@ class Result:
     summary: dict
     tcp_out: bool
     inverse_time: bool
+    #: wall time of each stage [s] (read_fit, schedule_verify, blocks, summary); never written
+    timings: dict = None
 
 
-def _line_of(tp: Toolpath, sg: Segment):
-    lines = tp.line[sg.points]
+def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.ndarray, opts: RunOptions,
+                  simulate: bool = False):
+    """One segment's schedule (and, with ``simulate``, its first simulation): the unit of work
+    of ``--jobs``, a plain function of picklable arguments. Also returns the seconds each
+    part took."""
+    t0 = time.perf_counter()
+    if getattr(sg, "rotary", False):
+        from .rotary import schedule_rotary
 
-    def f(s):
-        k = int(np.clip(np.searchsorted(sg.path.s_cl_mm, s), 0, lines.size - 1))
-        return int(lines[k])
+        sc = schedule_rotary(sg, machine)
+    else:
+        def line_of(s):
+            k = int(np.clip(np.searchsorted(sg.path.s_cl_mm, s), 0, lines.size - 1))
+            return int(lines[k])
 
-    return f
+        sc = schedule_segment(sg, machine, prog, optimized=opts.schedule == "optimized",
+                              spacing_mm=opts.knot_spacing_mm, use_programmed=not opts.ignore_programmed_feed,
+                              line_of=line_of)
+    t1 = time.perf_counter()
+    if not simulate:
+        return sc, None, (t1 - t0, 0.0)
+    from .verify import simulate_schedule
+
+    sim = simulate_schedule(machine, sc)
+    return sc, sim, (t1 - t0, time.perf_counter() - t1)
 
 
-def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunOptions) -> list[Schedule]:
-    """Schedule every cutting segment on its own, from rest to rest."""
-    out = []
-    for sg in segs:
-        if getattr(sg, "rotary", False):
-            from .rotary import schedule_rotary
+def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunOptions,
+                 simulate: bool = False, timings: dict | None = None) -> tuple[list[Schedule], list | None]:
+    """Schedule every cutting segment on its own, from rest to rest; with ``simulate`` also
+    simulate each (the guarantee loop's first round). With ``opts.jobs`` > 1 the segments run
+    in that many worker processes; each segment is computed as it would be alone, so the
+    result does not depend on the number of workers."""
+    work = [(sg, tp.feed_mm_min[sg.points][1:], tp.line[sg.points]) for sg in segs]
+    jobs = min(max(1, int(opts.jobs)), len(work))
+    if jobs <= 1:
+        out = [_schedule_one(sg, machine, prog, lines, opts, simulate) for sg, prog, lines in work]
+    else:
+        import concurrent.futures as cf
+        import multiprocessing
 
-            out.append(schedule_rotary(sg, machine))
-            continue
-        prog = tp.feed_mm_min[sg.points][1:]
-        out.append(schedule_segment(sg, machine, prog, optimized=opts.schedule == "optimized",
-                                    spacing_mm=opts.knot_spacing_mm,
-                                    use_programmed=not opts.ignore_programmed_feed,
-                                    line_of=_line_of(tp, sg)))
-    return out
+        # the longest segments first, so that no worker is left with a long one at the end
+        order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
+        out = [None] * len(work)
+        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
+            futs = {ex.submit(_schedule_one, *work[k], opts, simulate): k for k in order}
+            try:
+                for fut in cf.as_completed(futs):
+                    out[futs[fut]] = fut.result()
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                raise
+    if timings is not None:
+        timings["optimize"] = float(sum(t[0] for _, _, t in out))
+        timings["simulate"] = float(sum(t[1] for _, _, t in out))
+    scheds = [sc for sc, _, _ in out]
+    return scheds, ([sim for _, sim, _ in out] if simulate else None)
 
 
 def _statement_events(tp: Toolpath, st_list) -> list[Event]:
@@ -466,9 +504,13 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     feed_mode = opts.feed_mode or ("inverse-time" if five else "mm/min")
     inverse_time = five and feed_mode == "inverse-time"
     q_all = machine_axes_all(tp, machine, segs)
-    scheds = schedule_all(tp, machine, segs, opts)
-    verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm)
+    clock = [("read_fit", time.perf_counter())]
+    work_s: dict = {}
+    scheds, first_sims = schedule_all(tp, machine, segs, opts, simulate=opts.verify, timings=work_s)
+    verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm,
+                                first_sims=first_sims)
                       if opts.verify else (None, None))
+    clock.append(("schedule_verify", time.perf_counter()))
     prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
     bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
@@ -484,6 +526,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
         rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
     flip_warnings = _flip_warnings(machine, segs, blocks)
     events, clamped = build_events(tp, machine, q_all, segs, blocks, tcp_out, inverse_time, opts)
+    clock.append(("blocks", time.perf_counter()))
 
     cycle_s = float(sum(sc.duration_s for sc in scheds))
     programmed_s = 0.0
@@ -558,7 +601,11 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                            "K": {a.name: list(a.K) for a in machine.axes}}
     summary["options"] = _options_dict(opts)
     summary["runtime_s"] = time.perf_counter() - t0
-    return Result(tp, machine, segs, scheds, blocks, reports, events, summary, tcp_out, inverse_time)
+    marks = [("start", t0)] + clock + [("summary", time.perf_counter())]
+    timings = {name: b - a for (_, a), (name, b) in zip(marks[:-1], marks[1:])}
+    # (with --jobs these two are the workers' seconds, summed)
+    timings.update(work_s)
+    return Result(tp, machine, segs, scheds, blocks, reports, events, summary, tcp_out, inverse_time, timings)
 
 
 def run(input_path: str | Path, machine_path: str | Path, outdir: str | Path,
@@ -596,7 +643,9 @@ def content_hash(input_path: str | Path, machine_path: str | Path, opts: RunOpti
 def _options_dict(opts: RunOptions) -> dict:
     from dataclasses import asdict
 
-    return asdict(opts)
+    d = asdict(opts)
+    d.pop("jobs", None)  # how many workers ran it changes nothing written
+    return d
 
 
 def _options_from(d: dict) -> RunOptions:
