@@ -396,7 +396,8 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunO
         order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
         out = [None] * len(work)
         with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
-            futs = {ex.submit(_schedule_one, *work[k], opts, simulate): k for k in order}
+            futs = {ex.submit(_schedule_one, work[k][0], machine, work[k][1], work[k][2], opts, simulate): k
+                    for k in order}
             try:
                 for fut in cf.as_completed(futs):
                     out[futs[fut]] = fut.result()

@@ -95,18 +95,27 @@ class Schedule:
         return out
 
 
-def feed_cap_function(s_edges: np.ndarray, feed_mm_min: np.ndarray):
-    """Programmed feed as a function of s: block k (s_edges[k]..s_edges[k+1]) runs at its F."""
-    cap = np.where(np.isfinite(feed_mm_min) & (feed_mm_min > 0), feed_mm_min / 60.0, np.inf)
+@dataclass(frozen=True)
+class FeedCap:
+    """Programmed feed [mm/s] as a function of s: block k (s_edges[k]..s_edges[k+1]) runs at
+    its F (a plain object, so that schedules pickle for worker processes)."""
 
-    def f(s):
+    s_edges: np.ndarray
+    cap_mm_s: np.ndarray
+
+    def __call__(self, s):
+        s_edges, cap = self.s_edges, self.cap_mm_s
         k = np.clip(np.searchsorted(s_edges, s, side="right") - 1, 0, cap.size - 1)
         # at a block boundary the slower of the two blocks applies (the feed cannot jump)
         on_edge = np.isin(s, s_edges[1:-1])
         prev = cap[np.maximum(k - 1, 0)]
         return np.where(on_edge, np.minimum(cap[k], prev), cap[k])
 
-    return f
+
+def feed_cap_function(s_edges: np.ndarray, feed_mm_min: np.ndarray) -> FeedCap:
+    """Programmed feed as a function of s: block k (s_edges[k]..s_edges[k+1]) runs at its F."""
+    cap = np.where(np.isfinite(feed_mm_min) & (feed_mm_min > 0), feed_mm_min / 60.0, np.inf)
+    return FeedCap(np.asarray(s_edges, dtype=float), cap)
 
 
 def schedule_segment(segment, machine: Machine, programmed_feed_mm_min: np.ndarray, *,

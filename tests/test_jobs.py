@@ -1,0 +1,63 @@
+"""`run --jobs N`: the segments of one program in worker processes, the same files for any N."""
+from pathlib import Path
+
+import numpy as np
+from click.testing import CliRunner
+
+from feedopt.cli import main
+from feedopt.machine import load_machine
+
+ROOT = Path(__file__).resolve().parents[1]
+AC = ROOT / "configs" / "thesis-5axis-ac.yaml"
+
+
+def three_passes(path: Path) -> Path:
+    """Three short 5-axis passes on a hub, each reached by rapids from a clearance height."""
+    kin = load_machine(AC).kinematics
+    g = ["%", "G21 G90 G94 G17"]
+    for k in range(3):
+        t = np.linspace(0.0, 12.0, 25)
+        phi = t / 30.0 + k * 0.5
+        P = np.c_[30 * np.cos(phi), 30 * np.sin(phi), 2.0 * np.sin(t / 5.0) + k]
+        tilt = np.radians(15.0 + 5.0 * np.sin(t / 4.0))
+        O = np.c_[np.sin(tilt) * np.cos(phi), np.sin(tilt) * np.sin(phi), np.cos(tilt)]
+        q = kin.inverse(P, O).q
+
+        def word(r):
+            return (f"X{r[0]:.5f} Y{r[1]:.5f} Z{r[2]:.5f} A{np.degrees(r[3]):.5f} "
+                    f"C{np.degrees(r[4]):.5f}")
+
+        up = q[0].copy()
+        up[2] += 5.0
+        g += [f"G0 {word(up)}", f"G0 {word(q[0])}", "G1 F2400"] + [word(r) for r in q[1:]]
+        up = q[-1].copy()
+        up[2] += 5.0
+        g.append(f"G0 {word(up)}")
+    g += ["M30", "%"]
+    path.write_text("\n".join(g) + "\n")
+    return path
+
+
+def test_jobs_write_the_same_files_as_one_process(tmp_path):
+    src = three_passes(tmp_path / "passes.ngc")
+    runner = CliRunner()
+    outs = {}
+    out = tmp_path / "out"  # (the summary names the files it wrote: the same directory)
+    for jobs in (1, 2):
+        r = runner.invoke(main, ["run", str(src), "-m", str(AC), "-o", str(out), "--jobs", str(jobs), "-q"])
+        assert r.exit_code == 0, r.output
+        outs[jobs] = {f.name: f.read_bytes() for f in sorted(out.iterdir())}
+        for f in out.iterdir():
+            f.unlink()
+    assert set(outs[1]) == {"passes.nc", "passes.blocks.csv", "passes.summary.json"}
+    assert outs[1] == outs[2]
+    summary = outs[2]["passes.summary.json"].decode()
+    assert '"spans": 3' in summary and '"jobs"' not in summary
+
+
+def test_jobs_is_checked_and_documented():
+    runner = CliRunner()
+    r = runner.invoke(main, ["run", "x.csv", "-m", str(AC), "-o", "o", "--jobs", "0"])
+    assert r.exit_code == 2 and "--jobs" in r.output
+    r = runner.invoke(main, ["run", "--help"])
+    assert "--jobs" in r.output
