@@ -178,10 +178,10 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
     B = bin_samples(m.servo_period_s)
     assert B == round(BIN_S / m.servo_period_s) > 1
     # (each chunk tables the reference on its own stretch of path: the tables' own error,
-    # ~1e-8 of a 20 um error, differs between them)
-    for name, atol in (("contour_mm", 1e-10), ("orientation_rad", 1e-10), ("overshoot_mm", 1e-10),
-                       ("s_ref", 1e-6)):
-        np.testing.assert_allclose(getattr(many, name), getattr(one, name), rtol=1e-5, atol=atol)
+    # (0.05 mm)^4 / 384 |P''''| ~ 1e-7 mm, differs between them)
+    for name, atol in (("contour_mm", 1e-6), ("orientation_rad", 1e-7), ("overshoot_mm", 1e-6),
+                       ("s_ref", 1e-4)):
+        np.testing.assert_allclose(getattr(many, name), getattr(one, name), rtol=0, atol=atol)
     np.testing.assert_allclose(many.drive_samples, one.drive_samples, rtol=1e-12)
     for k in one.drive_ratio:
         np.testing.assert_allclose(many.drive_ratio[k], one.drive_ratio[k], rtol=1e-12)

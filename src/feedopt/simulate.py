@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
-from scipy.interpolate import CubicHermiteSpline
 
 from .machine import Machine
 from .path import PathSpline
@@ -57,9 +56,12 @@ CHUNK_SAMPLES = 1 << 16
 #: the duration of the bins a simulation keeps its maxima in
 BIN_S = 5e-4
 #: candidates per sample along the path for its closest reference point (then Newton)
-_SEEDS = 17
+_SEEDS = 5
 #: reference tables per mm of path
-TABLE_PER_MM = 50.0
+TABLE_PER_MM = 20.0
+#: the commanded axes' table per mm of path (quintic Hermite of q, q', q'', plus the path's own
+#: points and quarter points between them)
+AXES_PER_MM = 20.0
 #: how far along the path (beyond the position's search) the closest tool axis is sought
 _ORI_REACH_MM = 2.0
 _KINDS = (("velocity", "vmax"), ("acceleration", "amax"), ("jerk", "jmax"))
@@ -150,6 +152,27 @@ def _hermite3(x, y, dy, xq):
     return h00 * y[i] + h10 * h * dy[i] + h01 * y[i + 1] + h11 * h * dy[i + 1]
 
 
+class _Hermite:
+    """Cubic Hermite interpolation of several tabulated signals and their derivatives at once:
+    one search of the table per query (scipy's splines each search on their own)."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, dy: np.ndarray):
+        # y, dy: (m, c) values and s-derivatives of c signals at the m table points
+        self.x = x
+        h = np.diff(x)[:, None]
+        d = np.diff(y, axis=0)
+        # per interval: y0 + u (h y0') + u^2 (3 d - h (2 y0' + y1')) + u^3 (h (y0' + y1') - 2 d)
+        self.c = np.stack([y[:-1], h * dy[:-1], 3 * d - h * (2 * dy[:-1] + dy[1:]),
+                           h * (dy[:-1] + dy[1:]) - 2 * d])
+
+    def __call__(self, xq: np.ndarray) -> np.ndarray:
+        x = self.x
+        i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
+        u = ((xq - x[i]) / (x[i + 1] - x[i]))[:, None]
+        c = self.c
+        return ((c[3][i] * u + c[2][i]) * u + c[1][i]) * u + c[0][i]
+
+
 class _Reference:
     """The reference spline's tooltip and tool axis near a stretch of path, as cubic Hermite
     tables of each jet order (value, first and second derivative in s) on a dense s grid:
@@ -169,28 +192,33 @@ class _Reference:
         self.P = self.O = None
         if positions:
             J = path.position(s)
-            self.P = [CubicHermiteSpline(s, J[k], J[k + 1]) for k in range(3)]
+            self.P = _Hermite(s, np.concatenate(J[:3], axis=1), np.concatenate(J[1:4], axis=1))
         if five_axis:
             Oj = path.orientation(s)
-            self.O = [CubicHermiteSpline(s, Oj[k], Oj[k + 1]) for k in range(3)]
+            self.O = _Hermite(s, np.concatenate(Oj[:3], axis=1), np.concatenate(Oj[1:4], axis=1))
+
+    @staticmethod
+    def split(v: np.ndarray):
+        """Value, first and second derivative (n, 3) each, from one evaluation."""
+        return v[:, 0:3], v[:, 3:6], v[:, 6:9]
 
 
 def _local_closest(f0, x: np.ndarray, seed: np.ndarray, radius: np.ndarray, lo: float, hi: float
                    ) -> np.ndarray:
-    """The arc length in [seed - radius, seed + radius] whose f0 is nearest to x (n, 3), on
+    """The arc length in [seed - radius, seed + radius] whose value is nearest to x (n, 3), on
     _SEEDS candidates (for Newton's method to refine)."""
     u = np.linspace(-1.0, 1.0, _SEEDS)
     cand = np.clip(seed[:, None] + radius[:, None] * u, lo, hi)
-    d = f0(cand.ravel()).reshape(cand.shape + (3,)) - x[:, None, :]
+    d = f0(cand.ravel())[:, :3].reshape(cand.shape + (3,)) - x[:, None, :]
     k = np.argmin(np.einsum("nkj,nkj->nk", d, d), axis=1)
     return cand[np.arange(seed.size), k]
 
 
 def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Arc length of the closest reference point to every row of X, near ``seed``."""
-    s = _local_closest(ref.P[0], X, seed, radius, ref.lo, ref.hi)
+    s = _local_closest(ref.P, X, seed, radius, ref.lo, ref.hi)
     for _ in range(4):
-        P, P1, P2 = (f(s) for f in ref.P)
+        P, P1, P2 = ref.split(ref.P(s))
         d = X - P
         num = np.einsum("ij,ij->i", d, P1)
         den = np.einsum("ij,ij->i", P1, P1) - np.einsum("ij,ij->i", d, P2)
@@ -201,23 +229,25 @@ def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np
 def _closest_orientation(ref: _Reference, O: np.ndarray, seed: np.ndarray, radius: np.ndarray):
     """Angle [rad] from every tool axis in O (n, 3) to the closest reference axis near
     ``seed``, and that reference point's arc length and turn direction."""
-    s = s0 = _local_closest(ref.O[0], O, seed, radius, ref.lo, ref.hi)
+    s = s0 = _local_closest(ref.O, O, seed, radius, ref.lo, ref.hi)
     lo, hi = s - radius / (_SEEDS - 1) * 2, s + radius / (_SEEDS - 1) * 2
     for _ in range(4):
-        g1 = np.einsum("ni,ni->n", O, ref.O[1](s))
-        g2 = np.einsum("ni,ni->n", O, ref.O[2](s))
+        _, O1, O2 = ref.split(ref.O(s))
+        g1 = np.einsum("ni,ni->n", O, O1)
+        g2 = np.einsum("ni,ni->n", O, O2)
         # g2 < 0 near a maximum of the dot product; elsewhere keep the candidate
         step = np.where(g2 < 0, -g1 / np.where(g2 < 0, g2, -1.0), 0.0)
         s = np.clip(s + step, np.maximum(lo, ref.lo), np.minimum(hi, ref.hi))
+
     def angle(s):
-        O_ref = ref.O[0](s)
+        O_ref = ref.O(s)[:, :3]
         O_ref /= np.linalg.norm(O_ref, axis=1, keepdims=True)
         return np.arctan2(np.linalg.norm(np.cross(O, O_ref), axis=1), np.einsum("ni,ni->n", O, O_ref))
 
     ang, ang0 = angle(s), angle(s0)
     # never worse than the best candidate (Newton's method can leave a flat maximum)
     s = np.where(ang0 < ang, s0, s)
-    return np.minimum(ang, ang0), s, ref.O[1](s)
+    return np.minimum(ang, ang0), s, ref.O(s)[:, 3:6]
 
 
 def closest_points(path: PathSpline, X: np.ndarray, samples_per_mm: float = TABLE_PER_MM) -> np.ndarray:
@@ -226,7 +256,7 @@ def closest_points(path: PathSpline, X: np.ndarray, samples_per_mm: float = TABL
 
     ref = _Reference(path, 0.0, path.length_mm, False, samples_per_mm)
     grid = np.linspace(ref.lo, ref.hi, int(max(200, path.length_mm * samples_per_mm)))
-    _, idx = cKDTree(ref.P[0](grid)).query(X)
+    _, idx = cKDTree(ref.P(grid)[:, :3]).query(X)
     step = np.full(X.shape[0], 2.0 * (grid[1] - grid[0]))
     return _closest_points(ref, X, grid[idx], step)
 
@@ -246,7 +276,7 @@ def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float =
     ref = _Reference(path, 0.0, path.length_mm, True, samples_per_mm, positions=False)
     grid = np.linspace(ref.lo, ref.hi, int(max(200, path.length_mm * samples_per_mm)))
     O = np.asarray(O, dtype=float)
-    _, idx = cKDTree(ref.O[0](grid)).query(O)
+    _, idx = cKDTree(ref.O(grid)[:, :3]).query(O)
     step = np.full(O.shape[0], 2.0 * (grid[1] - grid[0]))
     ang, s, turn = _closest_orientation(ref, O, grid[idx], step)
     if not split_ends:
@@ -261,7 +291,7 @@ def _split_orientation_ends(ref, O, ang, s, turn, length_mm):
         t = turn[at_end]
         norm = np.linalg.norm(t, axis=1, keepdims=True)
         t = np.where(norm > 1e-12, t / np.maximum(norm, 1e-300), 0.0)
-        O_ref = ref.O[0](s[at_end])
+        O_ref = ref.O(s[at_end])[:, :3]
         O_ref /= np.linalg.norm(O_ref, axis=1, keepdims=True)
         dev = O[at_end] - O_ref
         along = np.einsum("ni,ni->n", dev, t)
@@ -362,7 +392,7 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     tail = settling_time_s(machine) if tail_s is None else tail_s
     n = n_law + int(np.ceil(tail / dt))
     L = path.length_mm
-    q_of_s = axes_table(machine, path, c_start)
+    q_of_s = axes_table(machine, path, c_start, AXES_PER_MM)
     extra = table_points(path, c_start, 0.0)
 
     def s_at(a, b):
@@ -405,9 +435,9 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         ref = _Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
                          extra_s=extra)
         s_ref = _closest_points(ref, P_act, s_c, r_pos)
-        Jp = [f(s_ref) for f in ref.P[:2]]
-        T_ref = Jp[1] / np.linalg.norm(Jp[1], axis=1, keepdims=True)
-        dev = P_act - Jp[0]
+        P_ref, T_ref, _ = ref.split(ref.P(s_ref))
+        T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
+        dev = P_act - P_ref
         along = np.einsum("ij,ij->i", dev, T_ref)
         at_end = (s_ref <= 0.0) | (s_ref >= L)
         normal = dev - along[:, None] * T_ref
@@ -417,7 +447,7 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             # the tool axis lags by about its angle over its turn rate along the path; where
             # it barely turns, any point nearby is about as close
             ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act, O_cmd), -1.0, 1.0))
-            rate = np.linalg.norm(ref.O[1](s_c), axis=1)
+            rate = np.linalg.norm(ref.O(s_c)[:, 3:6], axis=1)
             r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos + _ORI_REACH_MM)
             ang, s_o, turn = _closest_orientation(ref, O_act, s_c, r_ori)
             ori, ori_over = _split_orientation_ends(ref, O_act, ang, s_o, turn, L)
