@@ -156,14 +156,17 @@ def _phi(z: np.ndarray, kmax: int = 5) -> np.ndarray:
     zb = np.where(small, 1.0, z)
     for k in range(1, kmax + 1):
         out[k] = (out[k - 1] - 1.0 / factorial(k - 1)) / zb
-    if small.any():
-        zs = np.where(small, z, 0.0)
+    idx = np.flatnonzero(small)
+    if idx.size:
+        # (only the small entries: on a fine grid the slow poles' are a good share of them)
+        flat = out.reshape(kmax + 1, -1)
+        zs = z.reshape(-1)[idx]
         top = kmax + 12
         ph = np.exp(zs / (top + 1)) / factorial(top)
         for k in range(top, 0, -1):
             ph = zs * ph + 1.0 / factorial(k - 1)   # now phi_{k-1}
-            if k - 1 <= kmax and k - 1 >= 1:
-                out[k - 1] = np.where(small, ph, out[k - 1])
+            if 1 <= k - 1 <= kmax:
+                flat[k - 1, idx] = ph
     return out
 
 
