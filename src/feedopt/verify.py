@@ -16,6 +16,8 @@ from .simulate import simulate_segment
 
 #: a limit counts as binding at an instant when its ratio is at least 1 - FREE_MARGIN
 FREE_MARGIN = 0.10
+#: servo samples of a time law taken at once
+CHUNK = 1 << 18
 
 
 def limit_ratios(sim, law, machine: Machine, feed_cap=None) -> dict:
@@ -39,17 +41,33 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None) -> dict:
     for kind in ("velocity", "acceleration", "jerk"):
         out[f"axis.{kind}"] = fit(sim.axis_ratio[kind])
     t = machine.tangential
-    s = law.s_mm[:m]
-    for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)), start=1):
-        r = np.zeros(m)
-        if s.size > k:
-            r[k:] = np.abs(np.diff(s, k)) / dt ** k / lim
-        out[f"tangential.{kind}"] = fit(pool_max(r, B))
+    tang = {"velocity": [], "acceleration": [], "jerk": []}
+    prog = []
+    # in chunks of whole bins (with the three samples before each for the differences): the
+    # law holds every servo sample, and a long program has tens of millions of them
+    step = max(B, (CHUNK // B) * B)
+    for a in range(0, m, step):
+        b = min(m, a + step)
+        pre = min(3, a)
+        s = law.s_mm[a - pre:b]
+        for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)),
+                                        start=1):
+            r = np.zeros(s.size)
+            if s.size > k:
+                r[k:] = np.abs(np.diff(s, k)) / dt ** k / lim
+            if a == 0:
+                r[:k] = 0.0
+            tang[kind].append(pool_max(r[pre:], B))
+        if feed_cap is not None:
+            sc = s[pre:]
+            cap = feed_cap(sc) if callable(feed_cap) else np.broadcast_to(feed_cap, sc.shape)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = np.where(np.isfinite(cap) & (cap > 0), law.feed_mm_s[a:b] / cap, 0.0)
+            prog.append(pool_max(r, B))
+    for kind, parts in tang.items():
+        out[f"tangential.{kind}"] = fit(np.concatenate(parts) if parts else np.zeros(0))
     if feed_cap is not None:
-        cap = feed_cap(s) if callable(feed_cap) else np.broadcast_to(feed_cap, (m,))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.where(np.isfinite(cap) & (cap > 0), law.feed_mm_s[:m] / cap, 0.0)
-        out["programmed_feed"] = fit(pool_max(r, B))
+        out["programmed_feed"] = fit(np.concatenate(prog) if prog else np.zeros(0))
     out["contour_position"] = fit(sim.contour_mm / machine.contour_position_mm)
     if np.isfinite(machine.contour_orientation_rad):
         out["contour_orientation"] = fit(sim.orientation_rad / machine.contour_orientation_rad)
