@@ -201,10 +201,22 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
     # s(t) between the nodes: quintic Hermite through s, ds/dt = f and d2s/dt2 = f f' at the
     # node times (exact where s ~ t^3 at the ends, smooth to the third derivative elsewhere).
     v, acc, _ = feed.tangential(nodes)
-    s = quintic_hermite(t_nodes, nodes, v, acc, t)
+    s = np.empty_like(t)
+    f = np.empty_like(t)
+    # in chunks: the interpolants' temporaries are many times the samples' own memory
+    for a in range(0, t.size, _LAW_CHUNK):
+        b = min(t.size, a + _LAW_CHUNK)
+        s[a:b] = quintic_hermite(t_nodes, nodes, v, acc, t[a:b])
     s[0], s[-1] = 0.0, L
-    s = np.maximum.accumulate(s)
-    return TimeLaw(t, s, feed.feed(s), total)
+    np.maximum.accumulate(s, out=s)
+    for a in range(0, t.size, _LAW_CHUNK):
+        b = min(t.size, a + _LAW_CHUNK)
+        f[a:b] = feed.feed(s[a:b])
+    return TimeLaw(t, s, f, total)
+
+
+#: servo samples of a time law evaluated at once
+_LAW_CHUNK = 1 << 18
 
 
 def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,

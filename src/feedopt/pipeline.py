@@ -375,6 +375,8 @@ def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.nda
     from .verify import simulate_schedule
 
     sim = simulate_schedule(machine, sc)
+    if hasattr(sc, "release_law"):
+        sc.release_law()  # (not worth its bytes through a pipe, nor its memory until asked for)
     return sc, sim, (t1 - t0, time.perf_counter() - t1)
 
 
@@ -511,6 +513,9 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm,
                                 first_sims=first_sims)
                       if opts.verify else (None, None))
+    for sc in scheds:
+        if hasattr(sc, "release_law"):
+            sc.release_law()
     clock.append(("schedule_verify", time.perf_counter()))
     prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
     bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,

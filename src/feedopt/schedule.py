@@ -35,6 +35,12 @@ class Schedule:
         self.sampled = None
         self.__dict__.pop("_cache", None)
 
+    def release_law(self) -> None:
+        """Forget an optimised feed's sampled time law (every servo sample: the largest array
+        of a long segment); it is computed again, the same, if asked for."""
+        if self.feed is not None:
+            self.sampled = None
+
     @property
     def law(self) -> TimeLaw:
         """The time law at the servo period, computed when first asked for (it is long)."""

@@ -49,6 +49,8 @@ class Simulation:
     axis_ratio: dict | None = None
     bin_samples: int = 1
     n_samples: int = 0
+    #: per bin, the ratio of every limit family (verify.limit_ratios), once asked for
+    ratios: dict | None = None
 
 
 #: servo samples simulated at once: memory stays bounded at any program length

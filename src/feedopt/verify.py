@@ -101,12 +101,18 @@ def _grid_max(grid_s: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def simulate_schedule(machine: Machine, sc):
-    """The servo simulation of one schedule: a cutting segment's or an orientation-only move's."""
-    if getattr(sc, "rotary", False):
-        from .rotary import simulate_rotary
+    """The servo simulation of one schedule (a cutting segment's or an orientation-only
+    move's), with the ratios of its limits per bin (``Simulation.ratios``)."""
+    from dataclasses import replace
 
-        return simulate_rotary(machine, sc)
-    return simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+    if getattr(sc, "rotary", False):
+        from .rotary import rotary_limit_ratios, simulate_rotary
+
+        sim = simulate_rotary(machine, sc)
+        return replace(sim, ratios=rotary_limit_ratios(sim, sc, machine))
+    sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+    cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
+    return replace(sim, ratios=limit_ratios(sim, sc.law, machine, cap))
 
 
 def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: float | None = None,
@@ -121,18 +127,14 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
     s_off = 0.0
     for i, sc in enumerate(schedules):
         sim = sims_given[i] if sims_given is not None else simulate_schedule(machine, sc)
+        fn, tn = free_time(sim.ratios)
         if getattr(sc, "rotary", False):
             # an orientation-only move (rotary.py): its own commanded q(t), no optimizer grid
-            from .rotary import rotary_limit_ratios
-
-            fn, tn = free_time(rotary_limit_ratios(sim, sc, machine))
             lim_o = machine.contour_orientation_rad
             rp.append(np.array([sim.contour_mm.max() / machine.contour_position_mm]))
             ro.append(np.array([sim.orientation_rad.max() / lim_o if np.isfinite(lim_o) else 0.0]))
             rd.append(np.array([sim.drive_samples.max()]))
         else:
-            cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
-            fn, tn = free_time(limit_ratios(sim, sc.law, machine, cap))
             g = sc.problem.geom.s
             rp.append(_grid_max(g, sim.s_ref, sim.contour_mm / machine.contour_position_mm))
             lim_o = machine.contour_orientation_rad
