@@ -352,14 +352,17 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
         t.add_row("C held at singularity", ", ".join(map(str, rep["singular_lines"][:10])))
     c.print(t)
     at = Table(title="axes")
-    for col in ("axis", "min", "max", "bandwidth [rad/s]", "K1 [s]", "K2 [s^2]", "K3 [s^3]"):
+    ff = any(a.get("Kvff") or a.get("Kaff") for a in rep["axes"].values())
+    for col in ("axis", "min", "max", "bandwidth [rad/s]", "K1 [s]", "K2 [s^2]", "K3 [s^3]") \
+            + (("Kvff", "Kaff") if ff else ()):
         at.add_column(col, justify="right")
     for name, a in rep["axes"].items():
         r = rep["axis_ranges"][name]
         lo, hi = (f"{r['min_deg']:.3f} deg", f"{r['max_deg']:.3f} deg") if "min_deg" in r else \
                  (f"{r['min_mm']:.3f} mm", f"{r['max_mm']:.3f} mm")
         bw = "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}"
-        at.add_row(name, lo, hi, bw, f"{a['K1']:.4g}", f"{a['K2']:.4g}", f"{a['K3']:.4g}")
+        at.add_row(name, lo, hi, bw, f"{a['K1']:.4g}", f"{a['K2']:.4g}", f"{a['K3']:.4g}",
+                   *((f"{a['Kvff']:.6g}", f"{a['Kaff']:.6g}") if ff else ()))
     c.print(at)
 
 
@@ -601,6 +604,7 @@ def validate(machine_file, as_json, quiet):
         axes.append({"name": a.name, "unit": a.unit, "vmax": a.limits.vmax, "amax": a.limits.amax,
                      "jmax": a.limits.jmax, "K1": a.K[0], "K2": a.K[1], "K3": a.K[2],
                      "model": "closed loop" if a.num is not None else "K1..K3 only",
+                     "Kvff": a.Kvff, "Kaff": a.Kaff,
                      "bandwidth_rad_s": a.bandwidth_rad_s,
                      "travel": None if a.travel is None else
                      [math.degrees(v) if a.rotary else v for v in a.travel]})
@@ -609,7 +613,8 @@ def validate(machine_file, as_json, quiet):
             "tangential": {"vmax": m.tangential.vmax, "amax": m.tangential.amax, "jmax": m.tangential.jmax},
             "contour": {"position_mm": m.contour_position_mm, "orientation_rad": m.contour_orientation_rad,
                         "model": m.contour_model},
-            "valid": True}
+            "warnings": list(m.warnings), "valid": True}
+    _warn(m.warnings, quiet)
     if as_json:
         click.echo(dumps(info))
     if quiet:
@@ -622,12 +627,15 @@ def validate(machine_file, as_json, quiet):
             + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else "")
             + f" ({m.contour_model} model)")
     t = Table()
-    for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model"):
+    ff = any(a["Kvff"] or a["Kaff"] for a in axes)  # feed-forward columns only where there is some
+    for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model") \
+            + (("Kvff", "Kaff") if ff else ()):
         t.add_column(col, justify="left" if col in ("axis", "model") else "right")
     for a in axes:
         t.add_row(f"{a['name']} [{a['unit']}]", f"{a['vmax']:g}", f"{a['amax']:g}", f"{a['jmax']:g}",
                   f"{a['K1']:.4e}", f"{a['K2']:.4e}", f"{a['K3']:.4e}",
-                  "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}", a["model"])
+                  "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}", a["model"],
+                  *((f"{a['Kvff']:.6g}", f"{a['Kaff']:.6g}") if ff else ()))
     c.print(t)
 
 

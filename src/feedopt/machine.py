@@ -28,6 +28,10 @@ _TOP_KEYS = ("name", "description", "kinematics", "servo_period_s", "axes", "tan
 _AXIS_KEYS = ("plant", "pid", "closed_loop", "tracking", "limits", "travel_mm", "travel_deg")
 _PLANT_KEYS = ("Ka", "Kt", "rg", "J", "B")
 _PID_KEYS = ("Kp", "Ki", "Kd")
+#: optional feed-forward gains of the reference's velocity and acceleration (LinuxCNC's FF1, FF2)
+_FF_KEYS = ("Kvff", "Kaff")
+#: a feed-forward gain past the plant's B/K or J/K by more than this fraction gets a warning
+FF_OVER_TOL = 0.01
 _TRACK_KEYS = ("K1", "K2", "K3")
 _CLOSED_LOOP_KEYS = ("num", "den")
 #: a given closed loop G(s) must have |G(0) - 1| below this (a position loop follows a constant)
@@ -68,6 +72,9 @@ class Axis:
     travel: tuple[float, float] | None = None
     #: K came from the file's ``tracking`` (identified) rather than from G(s)
     K_from_file: bool = False
+    #: velocity and acceleration feed-forward gains of ``pid`` (0 without feed-forward)
+    Kvff: float = 0.0
+    Kaff: float = 0.0
 
     @property
     def unit(self) -> str:
@@ -95,6 +102,9 @@ class Machine:
     #: how the optimizer predicts each axis's tracking error: "response" (the loop's own
     #: response along the time law, response.py) or "series" (K1..K3, MODEL.md section 3)
     tracking_model: str = "response"
+    #: things in the file that are valid but probably not meant (e.g. over-compensating
+    #: feed-forward), for the commands to print
+    warnings: tuple[str, ...] = ()
 
     def axis(self, name: str) -> Axis:
         for a in self.axes:
@@ -163,6 +173,7 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _constru
 class _Ctx:
     def __init__(self, path: str):
         self.path = path
+        self.warnings: list[str] = []
 
     def fail(self, node, key, message):
         line = node.lines.get(key, node.line) if isinstance(node, _LineDict) else None
@@ -309,7 +320,7 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     problem = contour_model_problem(machine, model)
     if problem:
         ctx.fail(con, "model", f"contour.model: {problem}")
-    return replace(machine, contour_model=model)
+    return replace(machine, contour_model=model, warnings=tuple(ctx.warnings))
 
 
 def contour_model_problem(machine: Machine, model: str) -> str | None:
@@ -384,13 +395,16 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
             if k not in node:
                 ctx.fail(node, None, f"{where}: missing {k!r} (plant and pid go together)")
         pl = ctx.mapping(node, "plant", where + ".plant", _PLANT_KEYS, required=_PLANT_KEYS)
-        pid = ctx.mapping(node, "pid", where + ".pid", _PID_KEYS, required=_PID_KEYS)
+        pid = ctx.mapping(node, "pid", where + ".pid", _PID_KEYS + _FF_KEYS, required=_PID_KEYS)
         Ka, Kt, rg, J = (ctx.number(pl, k, where + ".plant") for k in ("Ka", "Kt", "rg", "J"))
         B = ctx.number(pl, "B", where + ".plant", allow_zero=True)
         Kp = ctx.number(pid, "Kp", where + ".pid")
         Ki = ctx.number(pid, "Ki", where + ".pid", allow_zero=True)
         Kd = ctx.number(pid, "Kd", where + ".pid", allow_zero=True)
-        num, den = servo.pid_closed_loop(Ka, Kt, rg, J, B, Kp, Ki, Kd)
+        Kvff, Kaff = (ctx.number(pid, k, where + ".pid", allow_zero=True) if k in pid else 0.0
+                      for k in _FF_KEYS)
+        _feedforward_warnings(ctx, where, Ka * Kt * rg, J, B, Kvff, Kaff)
+        num, den = servo.pid_closed_loop(Ka, Kt, rg, J, B, Kp, Ki, Kd, Kvff, Kaff)
         if not _stable(ctx, node, "pid", where, den):
             pls = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in servo.poles(den))
             ctx.fail(node, "pid", f"{where}: the closed loop is unstable (poles {pls}); "
@@ -408,8 +422,26 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
     else:
         ctx.fail(node, None, f"{where}: needs a servo model: plant + pid, closed_loop (num, den), "
                  "or tracking (K1, K2, K3)")
+    ff = (Kvff, Kaff) if "pid" in node else (0.0, 0.0)
     return Axis(name, rotary, limits, K, None if num is None else tuple(float(v) for v in num),
-                None if den is None else tuple(float(v) for v in den), gain, travel, "tracking" in node)
+                None if den is None else tuple(float(v) for v in den), gain, travel, "tracking" in node,
+                *ff)
+
+
+def _feedforward_warnings(ctx: _Ctx, where: str, K: float, J: float, B: float, Kvff: float,
+                          Kaff: float) -> None:
+    r"""Warn about feed-forward past full compensation. The error is
+    :math:`E/R = s^2 ((J - K K_{aff}) s + (B - K K_{vff})) / \mathrm{den}(s)`: past
+    :math:`K_{vff} = B/K` the axis leads a ramp (K2 < 0), past :math:`K_{aff} = J/K` the
+    inertia term changes sign. Both are valid loops (same poles), so they are warnings."""
+    for key, gain, plant_key, full, what in (
+            ("Kvff", Kvff, "B", B / K, "friction: the axis runs ahead of a ramp (K2 < 0)"),
+            ("Kaff", Kaff, "J", J / K, "inertia: the error's s^3 term changes sign")):
+        if gain > full * (1.0 + FF_OVER_TOL):
+            ctx.warnings.append(
+                f"{ctx.path}: {where}.pid.{key} = {gain:.6g} exceeds {plant_key}/K = {full:.6g}"
+                + (f" by {gain / full - 1:.1%}" if full > 0 else "")
+                + f": the feed-forward over-compensates {what}")
 
 
 def _finite(v) -> bool:

@@ -279,7 +279,7 @@ def inspect_report(tp: Toolpath, machine: Machine, corner_angle_deg: float = DEF
     for a in machine.axes:
         bw = a.bandwidth_rad_s
         axes[a.name] = {"bandwidth_rad_s": bw, "K1": a.K[0], "K2": a.K[1], "K3": a.K[2],
-                        "unit": a.unit}
+                        "Kvff": a.Kvff, "Kaff": a.Kaff, "unit": a.unit}
     singular = sorted({ln for sg in segs for ln in sg.singular_lines})
     return {
         "input": tp.source, "format": tp.fmt, "machine": machine.source, "kinematics": machine.kinematics.kind,
@@ -288,7 +288,8 @@ def inspect_report(tp: Toolpath, machine: Machine, corner_angle_deg: float = DEF
         "rapids": int((tp.move == 1).sum()), "statements": len(tp.statements), "tcp": tp.tcp,
         "length_mm": length, "min_radius_of_curvature_mm": rho_min, "min_radius_line": where,
         "fit_deviation_mm": dev, "axis_ranges": ranges, "axes": axes,
-        "singular_lines": singular, "warnings": list(tp.warnings) + fit_warnings(segs, machine),
+        "singular_lines": singular, "warnings": list(machine.warnings) + list(tp.warnings)
+        + fit_warnings(segs, machine),
     }
 
 
@@ -523,7 +524,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
             "max_contour_orientation_rad": max(float(r["contour_orientation_mrad"].max()) for r in reports) / 1000,
             "max_ratio": fam,
         },
-        "warnings": list(tp.warnings) + fit_warnings(segs, machine)
+        "warnings": list(machine.warnings) + list(tp.warnings) + fit_warnings(segs, machine)
         + flip_warnings
         + ([f"{clamped} blocks had their inverse-time F clamped to {opts.max_inverse_time:g} 1/min"]
            if clamped else []),

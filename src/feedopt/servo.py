@@ -1,11 +1,13 @@
 r"""Axis servo models: closed-loop transfer function, tracking-error coefficients, bandwidth.
 
-PID position loop on a current-amplified motor driving an inertia with viscous damping
-(MODEL.md section 3), with :math:`K = K_a K_t r_g`:
+PID position loop with velocity and acceleration feed-forward on a current-amplified motor
+driving an inertia with viscous damping (MODEL.md section 3), with :math:`K = K_a K_t r_g` and
+:math:`u = \mathrm{PID}(e) + K_{vff} \dot r + K_{aff} \ddot r`:
 
 .. math::
 
-    G(s) = \frac{K (K_d s^2 + K_p s + K_i)}{J s^3 + (B + K K_d) s^2 + K K_p s + K K_i},
+    G(s) = \frac{K (K_{aff} s^3 + (K_d + K_{vff}) s^2 + K_p s + K_i)}
+                {J s^3 + (B + K K_d) s^2 + K K_p s + K K_i},
     \qquad G_e(s) = 1 - G(s) = K_1 s + K_2 s^2 + K_3 s^3 + \dots
 
 Polynomials are numpy coefficient arrays, highest power first (as in scipy.signal).
@@ -17,12 +19,31 @@ from scipy import optimize
 
 
 def pid_closed_loop(Ka: float, Kt: float, rg: float, J: float, B: float,
-                    Kp: float, Ki: float, Kd: float) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator and denominator of G(s) = Y(s)/R(s) for the PID loop of MODEL.md section 3."""
+                    Kp: float, Ki: float, Kd: float, Kvff: float = 0.0,
+                    Kaff: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    r"""Numerator and denominator of G(s) = Y(s)/R(s) for the PID loop of MODEL.md section 3,
+    with velocity and acceleration feed-forward of the reference (LinuxCNC's FF1 and FF2).
+
+    The plant :math:`J \ddot y + B \dot y = K u` under
+    :math:`u = (K_p + K_i/s + K_d s)(r - y) + K_{vff} s r + K_{aff} s^2 r` gives
+
+    .. math::
+
+        G(s) = \frac{K (K_{aff} s^3 + (K_d + K_{vff}) s^2 + K_p s + K_i)}
+                    {J s^3 + (B + K K_d) s^2 + K K_p s + K K_i},
+        \qquad
+        1 - G(s) = \frac{s^2 ((J - K K_{aff}) s + (B - K K_{vff}))}{\mathrm{den}(s)}.
+
+    Feed-forward leaves the denominator (the poles, stability) unchanged. Without
+    acceleration feed-forward num has degree 2 (three coefficients, as without feed-forward);
+    with it, num and den have equal degree (G is proper, not strictly proper).
+    """
     K = Ka * Kt * rg
-    num = np.array([K * Kd, K * Kp, K * Ki], dtype=float)
+    num = [K * (Kd + Kvff), K * Kp, K * Ki]
+    if Kaff != 0.0:
+        num = [K * Kaff] + num
     den = np.array([J, B + K * Kd, K * Kp, K * Ki], dtype=float)
-    return num, den
+    return np.array(num, dtype=float), den
 
 
 def error_polynomials(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
