@@ -3,6 +3,7 @@ scaling, and the trajectory re-evaluated by finite differences. Prints tables of
 
     python benchmarks/run.py            # samples, bound, scaling, finite differences
     python benchmarks/run.py --shared   # also the public toolpaths in ../shared/data
+    python benchmarks/run.py --feedforward  # only the blade with and without feed-forward
 """
 from __future__ import annotations
 
@@ -209,6 +210,38 @@ def response_table(shared: bool, models=("response", "series")) -> None:
           f"{1 - opt['cycle_time_s'] / slow['cycle_time_s']:.1%} shorter (target 20%)\n")
 
 
+def feedforward_table(contour_um=(20.0, 5.0)) -> None:
+    """Issue 15: the blade's cycle time on the thesis machine without and with velocity
+    feed-forward (configs/thesis-5axis-ac-ff.yaml), at the files' contour limit and a tighter
+    one, feedopt run defaults (servo-response model, guarantee loop on)."""
+    print("## Velocity feed-forward on the blade (samples/ac5_blade.csv, feedopt run defaults)")
+    print(f"{'machine':26} {'limit um':>8} {'T s':>7} {'pred um':>8} {'sim um':>7} {'sim mrad':>8} "
+          f"{'drive':>6} {'free':>6} {'ok':>3}  binding")
+    src = ROOT / "samples" / "ac5_blade.csv"
+    times = {}
+    with tempfile.TemporaryDirectory() as d:
+        for mach in ("thesis-5axis-ac.yaml", "thesis-5axis-ac-ff.yaml"):
+            text = (ROOT / "configs" / mach).read_text(encoding="utf-8")
+            for lim in contour_um:
+                # the same machine with another contour limit: one line of its file changed
+                path = Path(d) / f"{lim:g}um-{mach}"
+                path.write_text(text.replace("position_mm: 0.020", f"position_mm: {lim / 1000:.6g}"),
+                                encoding="utf-8")
+                res = compute(src, path, RunOptions())
+                v, p = res.summary["verified"], res.summary["predicted"]
+                times[mach, lim] = res.summary["cycle_time_s"]
+                fam = p["max_ratio"]
+                binding = ", ".join(f"{k} {fam[k]:.2f}" for k in sorted(fam, key=fam.get, reverse=True)[:2])
+                print(f"{mach:26} {lim:8g} {res.summary['cycle_time_s']:7.3f} "
+                      f"{p['max_contour_position_mm'] * 1000:8.2f} {v['max_contour_position_mm'] * 1000:7.2f} "
+                      f"{v['max_contour_orientation_rad'] * 1000:8.4f} {v['max_drive_ratio']:6.3f} "
+                      f"{v['free_time_fraction']:6.1%} {'yes' if v['ok'] else 'NO':>3}  {binding}")
+    for lim in contour_um:
+        t0, t1 = times["thesis-5axis-ac.yaml", lim], times["thesis-5axis-ac-ff.yaml", lim]
+        print(f"contour limit {lim:g} um: feed-forward {t0:.3f} -> {t1:.3f} s ({1 - t1 / t0:.1%} shorter)")
+    print("binding: the two largest predicted limit ratios (1.00 = at the limit).\n")
+
+
 def compare_table() -> None:
     from feedopt.compare import compare
 
@@ -251,7 +284,12 @@ def main() -> None:
     ap.add_argument("--response", action="store_true", help="only the servo-response table")
     ap.add_argument("--models", default="response,series",
                     help="tracking models of the servo-response table (comma-separated)")
+    ap.add_argument("--feedforward", action="store_true",
+                    help="only the feed-forward table (blade, thesis machine with and without)")
     a = ap.parse_args()
+    if a.feedforward:
+        feedforward_table()
+        return
     if a.response:
         response_table(a.shared, tuple(a.models.split(",")))
         return
@@ -261,6 +299,7 @@ def main() -> None:
         scaling_table()
     verification_table(a.shared)
     response_table(a.shared)
+    feedforward_table()
     tracking_model_table(a.shared)
     compare_table()
     if a.shared:
