@@ -32,6 +32,9 @@ _PID_KEYS = ("Kp", "Ki", "Kd")
 _FF_KEYS = ("Kvff", "Kaff")
 #: a feed-forward gain past the plant's B/K or J/K by more than this fraction gets a warning
 FF_OVER_TOL = 0.01
+#: what a machine file may hold where a value is still to be filled in (feedopt machine
+#: from-linuxcnc writes it for what a LinuxCNC configuration does not hold)
+PLACEHOLDER = "FILL_ME"
 _TRACK_KEYS = ("K1", "K2", "K3")
 _CLOSED_LOOP_KEYS = ("num", "den")
 #: a given closed loop G(s) must have |G(0) - 1| below this (a position loop follows a constant)
@@ -252,6 +255,7 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     if not isinstance(doc, dict):
         raise InputError(source, None, "a machine file is a YAML mapping with keys "
                          + ", ".join(_TOP_KEYS))
+    _refuse_placeholders(source, doc)
     ctx.mapping(doc, None, "", _TOP_KEYS, required=("kinematics", "axes", "tangential", "contour",
                                                       "servo_period_s"))
     kin_node = doc["kinematics"]
@@ -321,6 +325,67 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     if problem:
         ctx.fail(con, "model", f"contour.model: {problem}")
     return replace(machine, contour_model=model, warnings=tuple(ctx.warnings))
+
+
+#: what to fill in, by the key holding a placeholder (the last part of its path)
+_PLACEHOLDER_HINTS = {
+    "plant": "the plant {Ka, Kt, rg, J, B} (MODEL.md section 3), or delete plant and pid and give "
+             "closed_loop {num, den} or tracking {K1, K2, K3} (feedopt identify writes both)",
+    "pid": "the PID gains {Kp, Ki, Kd} (optional feed-forward Kvff, Kaff), or delete plant and pid and "
+           "give closed_loop {num, den} or tracking {K1, K2, K3} (feedopt identify writes both)",
+    "closed_loop": "the closed loop G(s) {num, den}, highest power first (feedopt identify writes it)",
+    "tracking": "the tracking-error coefficients {K1, K2, K3} (feedopt identify writes them)",
+    "jmax": "the jerk limit (per second^3; e.g. amax / 0.05 s)",
+    "amax": "the acceleration limit",
+    "vmax": "the velocity limit",
+    "position_mm": "the contour-error limit of the tool tip in mm (e.g. 0.02 for 20 um)",
+    "orientation_rad": "the contour-error limit of the tool axis in rad (e.g. 0.001)",
+    "servo_period_s": "the servo period in seconds (1 kHz is 0.001)",
+}
+#: the keys the placeholder check looks at (besides axis names): the schema's own
+_PLACEHOLDER_KEYS = frozenset(_TOP_KEYS + _AXIS_KEYS + _PLANT_KEYS + _PID_KEYS + _FF_KEYS + _TRACK_KEYS
+                              + _CLOSED_LOOP_KEYS + _LIMIT_KEYS + _CONTOUR_KEYS
+                              + ("type", "L_ac_z", "L_tya_z", "L_bc_z", "L_tyb_z", "tilt_branch",
+                                 "singular_tilt_rad", "rot_point_mm", "axis_offset_mm", "tool_length_mm"))
+#: keys where an explicit null means "not given" rather than a placeholder
+_NULL_ALLOWED = ("name", "description", "tilt_branch")
+
+
+def _refuse_placeholders(source: str, doc) -> None:
+    """Refuse the first placeholder (``FILL_ME``, or null in a key that needs a value), by
+    line, naming its key and what to fill in."""
+    found = []
+    seen = set()   # YAML anchors can make a node contain itself
+
+    def walk(node, path):
+        if isinstance(node, (dict, list)):
+            if id(node) in seen:
+                return
+            seen.add(id(node))
+        if isinstance(node, dict):
+            for k, v in node.items():
+                where = f"{path}.{k}" if path else str(k)
+                line = node.lines.get(k) if isinstance(node, _LineDict) else None
+                if k not in _PLACEHOLDER_KEYS and path != "axes":
+                    continue      # an unknown key: the schema check names it (with a suggestion)
+                if v == PLACEHOLDER or (v is None and k not in _NULL_ALLOWED):
+                    found.append((line or 0, where, str(k)))
+                else:
+                    walk(v, where)
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                if v == PLACEHOLDER or v is None:
+                    found.append((0, f"{path}[{i}]", path.rsplit(".", 1)[-1]))
+                else:
+                    walk(v, f"{path}[{i}]")
+
+    walk(doc, "")
+    if not found:
+        return
+    line, where, key = min(found, key=lambda f: (f[0] == 0, f[0]))
+    more = f" ({len(found) - 1} more placeholder{'s' if len(found) > 2 else ''} after it)" if len(found) > 1 else ""
+    raise InputError(source, line or None, f"{where}: placeholder, fill in "
+                     f"{_PLACEHOLDER_HINTS.get(key, 'a value')}{more}")
 
 
 def contour_model_problem(machine: Machine, model: str) -> str | None:
