@@ -1,0 +1,612 @@
+r"""LinuxCNC configurations -> feedopt machine files: an INI reader that follows LinuxCNC's own
+rules, and the conversion of its kinematics, limits, units and servo period (placeholders for the rest).
+
+The INI rules are those of LinuxCNC's ``IniFile::Find`` (src/libnml/inifile/inifile.cc):
+
+* a comment line starts (after blanks) with ``#`` or ``;``; inside a value they are text, not a
+  comment (a number is read as C's ``sscanf("%lf")`` reads it: its leading number);
+* only the first ``[SECTION]`` of a name is searched, and in it the first ``KEY`` (repeated keys
+  such as ``HALCMD`` are read in order); section and key names are case-sensitive;
+* a line ending in a backslash continues on the next; ``#INCLUDE file`` (the ``linuxcnc``
+  start script's one-level include) inserts a file;
+* ``[SECTION]KEY`` inside a HAL command is the INI value (halcmd substitutes it).
+
+Kinematics parameters live in HAL, not in the INI: what the INI's own ``HALCMD`` lines set
+(``setp``, or ``sets`` on a signal ``net``-ed to the pin) is read; HAL files are not.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import FeedoptError, InputError
+
+#: the placeholder value of machine.PLACEHOLDER (io/ may not import machine.py)
+PLACEHOLDER = "FILL_ME"
+
+
+@dataclass(frozen=True)
+class IniValue:
+    """One ``KEY = VALUE`` of an INI file, with where it stands."""
+
+    value: str
+    file: str
+    line: int
+
+    @property
+    def where(self) -> str:
+        return f"{self.file}:{self.line}"
+
+
+@dataclass(frozen=True)
+class Ini:
+    """A LinuxCNC INI file: for each section name the entries of its first occurrence, every
+    occurrence of each key in file order."""
+
+    source: str
+    sections: dict
+    section_lines: dict
+    warnings: tuple[str, ...] = ()
+
+    def all(self, section: str, key: str) -> list[IniValue]:
+        return list(self.sections.get(section, {}).get(key, ()))
+
+    def get(self, section: str, key: str) -> IniValue | None:
+        """The value LinuxCNC reads: the first occurrence in the first such section; None
+        when absent or empty (LinuxCNC's Find returns nothing for ``KEY =``)."""
+        vals = self.all(section, key)
+        if not vals or vals[0].value == "":
+            return None
+        return vals[0]
+
+
+def read_ini(path: str | Path) -> Ini:
+    """Read a LinuxCNC INI file (see the module docstring for the rules)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="strict")
+    except FileNotFoundError:
+        raise InputError(str(p), None, "INI file not found") from None
+    except UnicodeDecodeError as exc:
+        line = exc.object[:exc.start].count(b"\n") + 1
+        raise InputError(str(p), line, f"byte 0x{exc.object[exc.start]:02x} is not UTF-8 text "
+                         "(is this a LinuxCNC INI file?)") from None
+    except OSError as exc:
+        raise InputError(str(p), None, f"cannot read: {exc.strerror or exc}") from None
+    return parse_ini(text, str(p), p.parent)
+
+
+_INCLUDE = re.compile(r"^\s*#INCLUDE\s+(\S.*?)\s*$")
+
+
+def _physical_lines(text: str, source: str, base: Path | None, warnings: list, depth: int = 0):
+    """(file, line, text) of every line, #INCLUDE files expanded one level deep."""
+    if re.search(r"\r(?!\n)", text):
+        k = text.count("\n", 0, re.search(r"\r(?!\n)", text).start()) + 1
+        raise InputError(source, k, "a carriage return that does not end a line (LinuxCNC refuses "
+                         "such a file: 'ambiguous carriage returns')")
+    for k, line in enumerate(text.replace("\r\n", "\n").split("\n"), start=1):
+        m = _INCLUDE.match(line)
+        if m and base is not None:
+            if depth:
+                warnings.append(f"{source}:{k}: #INCLUDE inside an included file is not expanded "
+                                "(LinuxCNC expands one level only)")
+                continue
+            name = os.path.expanduser(m.group(1))
+            inc = Path(name) if os.path.isabs(name) else base / name
+            if not inc.is_file() and Path(name).is_file():
+                inc = Path(name)          # relative to the working directory, as LinuxCNC allows
+            try:
+                sub = inc.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as exc:
+                raise InputError(source, k, f"#INCLUDE {m.group(1)}: cannot read {inc} "
+                                 f"({getattr(exc, 'strerror', None) or exc})") from None
+            yield from _physical_lines(sub, str(inc), inc.parent, warnings, depth + 1)
+            continue
+        yield source, k, line
+
+
+def parse_ini(text: str, source: str = "<ini>", base: Path | None = None) -> Ini:
+    """Parse INI text; ``base`` is the directory #INCLUDE names are relative to."""
+    warnings: list[str] = []
+    sections: dict = {}
+    section_lines: dict = {}
+    current = None           # the entries dict being filled, None outside (or in a repeat)
+    pending = None           # (file, line, text so far) of a line continued with a backslash
+    for file, k, raw in _physical_lines(text, source, base, warnings):
+        if pending is not None:
+            file, k, raw = pending[0], pending[1], pending[2] + raw
+            pending = None
+        stripped = raw.strip()
+        if not stripped or stripped[0] in "#;":
+            continue
+        if stripped[0] == "[":
+            end = stripped.find("]")
+            if end < 0:
+                raise InputError(file, k, f"section header {stripped!r} has no closing ']'")
+            name = stripped[1:end].strip()
+            if name in sections:
+                warnings.append(f"{file}:{k}: [{name}] again (first at line {section_lines[name][1]}): "
+                                "LinuxCNC reads only the first, and so does feedopt")
+                current = None
+            else:
+                current = sections[name] = {}
+                section_lines[name] = (file, k)
+            continue
+        if raw.endswith("\\"):
+            # LinuxCNC joins the next line without the backslash (and allows nothing after it)
+            pending = (file, k, raw[:-1])
+            continue
+        if current is None:
+            continue          # before any section, or in an ignored repeat of one
+        key, eq, value = stripped.partition("=")
+        key = key.strip()
+        if not eq or not key or any(c.isspace() for c in key):
+            warnings.append(f"{file}:{k}: {stripped[:40]!r} is not a KEY = VALUE line; ignored")
+            continue
+        current.setdefault(key, []).append(IniValue(value.strip(), file, k))
+    if pending is not None:
+        warnings.append(f"{pending[0]}:{pending[1]}: the last line ends in a backslash")
+    return Ini(source, sections, section_lines, tuple(warnings))
+
+
+_LEADING_FLOAT = re.compile(r"\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)")
+
+
+def ini_number(ini: Ini, section: str, key: str, warnings: list, required: bool = False) -> float | None:
+    """A number as LinuxCNC reads it (its leading number; trailing text is warned about);
+    None when absent (an error when ``required``)."""
+    v = ini.get(section, key)
+    vals = ini.all(section, key)
+    if len(vals) > 1:
+        warnings.append(f"{vals[1].where}: [{section}] {key} again (first at line {vals[0].line}): "
+                        "LinuxCNC uses the first")
+    if v is None:
+        if required:
+            raise InputError(ini.source, ini.section_lines.get(section, (None, None))[1],
+                             f"[{section}] {key} is missing")
+        return None
+    m = _LEADING_FLOAT.match(v.value)
+    if not m:
+        raise InputError(v.file, v.line, f"[{section}] {key} = {v.value!r} is not a number")
+    x = float(m.group(1))
+    if not math.isfinite(x):
+        raise InputError(v.file, v.line, f"[{section}] {key} = {v.value!r} is not a finite number")
+    rest = v.value[m.end():].strip()
+    if rest:
+        warnings.append(f"{v.where}: [{section}] {key} = {v.value!r}: LinuxCNC reads the number "
+                        f"{m.group(1)} and ignores {rest!r} (# and ; after a value are not comments "
+                        "in a LinuxCNC INI); so does feedopt")
+    return x
+
+
+# -- units -------------------------------------------------------------------------------------
+
+#: LinuxCNC's [TRAJ] unit names, as units per mm and units per degree (emc/ini/initraj.cc)
+_LINEAR_UNITS = {"mm": 1.0, "metric": 1.0, "in": 1 / 25.4, "inch": 1 / 25.4, "imperial": 1 / 25.4}
+_ANGULAR_UNITS = {"deg": 1.0, "degree": 1.0, "grad": 0.9, "gon": 0.9, "rad": math.pi / 180,
+                  "radian": math.pi / 180}
+
+
+def _units(ini: Ini, key: str, table: dict, what: str) -> tuple[float, str]:
+    """(units per mm or per degree, how the INI says it) of [TRAJ] LINEAR_UNITS/ANGULAR_UNITS."""
+    v = ini.get("TRAJ", key)
+    if v is None:
+        raise InputError(ini.source, ini.section_lines.get("TRAJ", (None, None))[1],
+                         f"[TRAJ] {key} is missing: feedopt needs to know the {what} unit "
+                         f"({' or '.join(sorted(set(table)))})")
+    name = v.value.lower()
+    if name in table:
+        return table[name], v.value
+    m = _LEADING_FLOAT.match(v.value)
+    if m and float(m.group(1)) > 0 and math.isfinite(float(m.group(1))):
+        return float(m.group(1)), v.value          # a number: units per mm (per degree)
+    raise InputError(v.file, v.line, f"[TRAJ] {key} = {v.value!r}: expected one of "
+                     f"{', '.join(table)} or a positive number of units per {'mm' if what == 'linear' else 'degree'}")
+
+
+# -- kinematics modules ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class KinsModule:
+    """What feedopt knows of one LinuxCNC kinematics module."""
+
+    kind: str                       #: feedopt kinematics.type
+    coordinates: str                #: the module's default joint letters
+    #: (machine-file key, index, HAL pin name, LinuxCNC's default in machine units)
+    params: tuple = ()
+    note: str = ""
+
+
+_TRT = (("rot_point_mm", 0, "x-rot-point", 0.0), ("rot_point_mm", 1, "y-rot-point", 0.0),
+        ("rot_point_mm", 2, "z-rot-point", 0.0), ("axis_offset_mm", 0, "x-offset", 0.0),
+        ("axis_offset_mm", 1, "y-offset", 0.0), ("axis_offset_mm", 2, "z-offset", 0.0),
+        ("tool_length_mm", None, "tool-offset", 0.0))
+KINS_MODULES = {
+    "xyzac-trt-kins": KinsModule("ac-table", "XYZAC", _TRT,
+                                 "A tilts the table about X, C turns on it (LinuxCNC's xyzac-trt-kins)"),
+    "xyzbc-trt-kins": KinsModule("bc-table", "XYZBC", _TRT,
+                                 "B tilts the table about Y, C turns on it (LinuxCNC's xyzbc-trt-kins)"),
+    "xyzab-tdr-kins": KinsModule("ab-table", "XYZAB", _TRT[:6] + (("tool_length_mm", None, "tool-offset-z", 0.0),),
+                                 "A and B, a dual rotary table (LinuxCNC's xyzab_tdr_kins)"),
+    "5axiskins": KinsModule("bc-head", "XYZBCW", (("tool_length_mm", None, "pivot-length", 250.0),),
+                            "a head-head bridge mill: C then B in the head (LinuxCNC's 5axiskins); "
+                            "tool_length_mm is the pivot length, spindle nose to the B axis"),
+    "maxkins": KinsModule("b-head-c-table", "XYZABCUVW", (("tool_length_mm", None, "pivot-length", 0.666),),
+                          "a B tilting head over a C rotary table (LinuxCNC's maxkins); tool_length_mm "
+                          "is the pivot length"),
+}
+_TRIVIAL = ("trivkins", "gentrivkins")
+
+
+def _module_key(name: str) -> str:
+    return name.strip().lower().replace("_", "-")
+
+
+def _kinematics(ini: Ini) -> tuple[str, str, KinsModule | None, dict, IniValue]:
+    """(module as written, joint letters, module info (None for trivkins), its parameters, the line)."""
+    v = ini.get("KINS", "KINEMATICS")
+    if v is None:
+        raise InputError(ini.source, ini.section_lines.get("KINS", (None, None))[1],
+                         "[KINS] KINEMATICS is missing: feedopt needs the kinematics module")
+    words = v.value.split()
+    module, args = words[0], dict(w.split("=", 1) for w in words[1:] if "=" in w)
+    key = _module_key(module)
+    coords = args.get("coordinates")
+    traj = ini.get("TRAJ", "COORDINATES")
+    if key in _TRIVIAL:
+        letters = (coords or (traj.value if traj else "XYZ")).replace(" ", "").upper()
+        axes = "".join(dict.fromkeys(letters))
+        if set(axes) - set("XYZ"):
+            raise InputError(v.file, v.line, f"[KINS] KINEMATICS = {v.value}: {module} maps joints to axes "
+                             f"one to one, so LinuxCNC does no tool-centre-point transform for the rotary "
+                             f"axes of {axes}; feedopt needs the rotaries' geometry: use the machine's "
+                             "trt/tdr kinematics module, or write the machine file by hand")
+        return module, letters, None, args, v
+    if key not in KINS_MODULES:
+        raise InputError(v.file, v.line, f"[KINS] KINEMATICS = {v.value}: feedopt cannot determine the "
+                         f"machine's geometry from the module {module} (it reads "
+                         f"{', '.join(sorted(KINS_MODULES))} and trivkins for XYZ machines); "
+                         "write the machine file by hand (docs/linuxcnc.md)")
+    info = KINS_MODULES[key]
+    letters = (coords or info.coordinates).replace(" ", "").upper()
+    if key == "maxkins":
+        letters = info.coordinates         # maxkins's joints are X..W in order, always
+    return module, letters, info, args, v
+
+
+def _hal_commands(ini: Ini, warnings: list) -> list[tuple[list[str], IniValue]]:
+    """The INI's [HAL] HALCMD lines, split into words, with [SECTION]KEY substituted."""
+    out = []
+    for v in ini.all("HAL", "HALCMD"):
+        def sub(m, v=v):
+            ref = ini.get(m.group(1), m.group(2))
+            if ref is None:
+                warnings.append(f"{v.where}: [{m.group(1)}]{m.group(2)} is not in the INI")
+                return m.group(0)
+            return ref.value
+        text = re.sub(r"\[([A-Za-z0-9_]+)\]([A-Za-z0-9_]+)", sub, v.value)
+        out.append((text.split(), v))
+    return out
+
+
+def _hal_params(ini: Ini, component: str, info: KinsModule, warnings: list):
+    """For each parameter pin of the module: (value in machine units or None, source text,
+    driven at run time by another pin)."""
+    cmds = _hal_commands(ini, warnings)
+    setp, sets, member = {}, {}, {}
+    for words, v in cmds:
+        if len(words) >= 3 and words[0] == "setp":
+            setp[_module_key(words[1])] = (words[2], v)
+        elif len(words) >= 3 and words[0] == "sets":
+            sets[words[1]] = (words[2], v)
+        elif len(words) >= 3 and words[0] == "net":
+            sig = words[1]
+            for pin in words[2:]:
+                if pin in ("=>", "<=", "<=>"):
+                    continue
+                member.setdefault(sig, []).append(pin)
+                member.setdefault(("pin", _module_key(pin)), []).append(sig)
+    comp = _module_key(component)
+    out = {}
+    for key, idx, pin, default in info.params:
+        name = f"{comp}.{pin}"
+        found = None
+        if name in setp:
+            text, v = setp[name]
+            found = (text, f"setp {pin} {text} ({v.where})", None)
+        for sig in member.get(("pin", name), ()):
+            others = [p for p in member.get(sig, ()) if not _module_key(p).startswith(comp + ".")
+                      and "-gui." not in p and not p.startswith("pyvcp.")]
+            if sig in sets:
+                text, v = sets[sig]
+                found = (text, f"sets {sig} {text}, net to {pin} ({v.where})", None)
+            elif others:
+                found = (None, f"net {sig}: driven by {', '.join(others)} at run time", others[0])
+        if found is None:
+            out[(key, idx)] = (default, f"{pin} not set in the INI: LinuxCNC's default {default:g}", None)
+            continue
+        text, why, driver = found
+        if text is None:
+            out[(key, idx)] = (default, why, driver)
+            continue
+        m = _LEADING_FLOAT.fullmatch(text)
+        if not m:
+            warnings.append(f"{why}: {text!r} is not a number; LinuxCNC's default {default:g} is written")
+            out[(key, idx)] = (default, why, None)
+        else:
+            out[(key, idx)] = (float(text), why, None)
+    return out
+
+
+# -- the machine file --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MachineDraft:
+    """A machine file made from a LinuxCNC configuration: its text, the keys still holding
+    placeholders, and what the user should know."""
+
+    text: str
+    kind: str
+    placeholders: tuple[str, ...]
+    warnings: tuple[str, ...] = field(default=())
+
+
+def _num(x: float) -> str:
+    """A float written exactly (shortest round trip), integers without a fraction."""
+    x = float(x)
+    return str(int(x)) if x.is_integer() and abs(x) < 1e15 else repr(x)
+
+
+def _positive(value, option: str) -> float | None:
+    if value is None:
+        return None
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise FeedoptError(f"{option}: must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+_SERVO_KEYS = ("plant", "pid", "closed_loop", "tracking")
+
+
+def _servo_models(path: str | None) -> dict:
+    """Per axis name, the servo keys of a machine file (e.g. one written by feedopt identify)."""
+    if path is None:
+        return {}
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise FeedoptError(f"--servo-from {path}: cannot read it as a machine file ({exc})") from None
+    axes = doc.get("axes") if isinstance(doc, dict) else None
+    if not isinstance(axes, dict):
+        raise FeedoptError(f"--servo-from {path}: has no axes mapping (expected a feedopt machine file)")
+    out = {}
+    for name, node in axes.items():
+        if isinstance(node, dict):
+            keys = {k: node[k] for k in _SERVO_KEYS if k in node}
+            if keys:
+                out[str(name)] = keys
+    if not out:
+        raise FeedoptError(f"--servo-from {path}: no axis has a servo model ({', '.join(_SERVO_KEYS)})")
+    return out
+
+
+def _flow(value) -> str:
+    """``value`` as one line of YAML (flow style; a string JSON-quoted, which YAML reads)."""
+    import json
+
+    import yaml
+
+    if isinstance(value, str):
+        return json.dumps(value)
+    return yaml.safe_dump(value, default_flow_style=True, width=10_000, sort_keys=False).strip()
+
+
+def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None = None,
+                          contour_um: float | None = None, contour_mrad: float | None = None,
+                          servo_from: str | None = None) -> MachineDraft:
+    r"""The machine file of a LinuxCNC configuration.
+
+    Read: [KINS] KINEMATICS (and the module's geometry from the INI's HALCMD lines), per axis
+    letter [AXIS_L] and its [JOINT_n] (MIN_LIMIT, MAX_LIMIT, MAX_VELOCITY, MAX_ACCELERATION,
+    MAX_JERK: the tighter of the two where both give one), [TRAJ] LINEAR_UNITS, ANGULAR_UNITS,
+    MAX_LINEAR_VELOCITY, MAX_LINEAR_ACCELERATION (the tooltip limits) and [EMCMOT] SERVO_PERIOD.
+    Linear values are converted to mm, rotary limits to rad, travel to degrees. What LinuxCNC
+    does not hold is the placeholder ``FILL_ME`` (which ``feedopt validate`` refuses, naming the
+    key) unless an option gives it: jerk :math:`j_{max} = a_{max} / T` (``jerk_from_accel_s``
+    = T; an INI MAX_JERK wins), the contour limits, the servo models (``servo_from``).
+    """
+    jerk_s = _positive(jerk_from_accel_s, "--jerk-from-accel")
+    cum = _positive(contour_um, "--contour-um")
+    cmrad = _positive(contour_mrad, "--contour-mrad")
+    servo = _servo_models(servo_from)
+    ini = read_ini(ini_path)
+    warnings = list(ini.warnings)
+    module, letters, info, args, kins_line = _kinematics(ini)
+    kind = info.kind if info else ("xyz" if "Z" in letters else "xy")
+    names = {"ac-table": "XYZAC", "bc-table": "XYZBC", "ab-table": "XYZAB", "bc-head": "XYZBC",
+             "b-head-c-table": "XYZBC", "xyz": "XYZ", "xy": "XY"}[kind]
+    lin, lin_text = _units(ini, "LINEAR_UNITS", _LINEAR_UNITS, "linear")
+    mm = 1.0 / lin                                           # mm per INI unit
+    rotary = [a for a in names if a in "ABC"]
+    deg = 1.0
+    if rotary:
+        ang, ang_text = _units(ini, "ANGULAR_UNITS", _ANGULAR_UNITS, "angular")
+        deg = 1.0 / ang                                      # degrees per INI unit
+    placeholders: list[str] = []
+
+    def ph(key: str) -> str:
+        placeholders.append(key)
+        return PLACEHOLDER
+
+    src = Path(ini_path).name
+    L = [f"# Machine file made by feedopt machine from-linuxcnc from {src}",
+         f"# ({ini.get('EMC', 'MACHINE').value if ini.get('EMC', 'MACHINE') else 'no [EMC] MACHINE'}).",
+         "# Read from the INI: kinematics module, limits and travel per axis ([AXIS_*] and [JOINT_*]:",
+         "# the tighter where both give one), tooltip limits ([TRAJ]), servo period ([EMCMOT]),",
+         f"# units ([TRAJ] LINEAR_UNITS = {lin_text}" + (f", ANGULAR_UNITS = {ang_text}" if rotary else "")
+         + "; written in mm and rad, travel in degrees).",
+         "# A LinuxCNC configuration holds no servo loop model (plant and gains of the loop that",
+         "# follows the commands), no jerk limits (unless MAX_JERK) and no contour tolerances: those",
+         f"# keys read {PLACEHOLDER} until filled in (feedopt validate names each), or come from the",
+         "# options --servo-from, --jerk-from-accel, --contour-um, --contour-mrad.",
+         f"name: {_flow(Path(ini_path).stem)}"]
+    # kinematics
+    L.append("kinematics:")
+    L.append(f"  type: {kind}" + (f"          # {info.note}" if info else f"          # {module}: joints {letters}"))
+    L.append(f"  # from [KINS] KINEMATICS = {kins_line.value} ({kins_line.where})")
+    if info:
+        vals = _hal_params(ini, module, info, warnings)
+        groups: dict = {}
+        for (key, idx), (value, why, driver) in vals.items():
+            groups.setdefault(key, []).append((idx, value * mm, why, driver))
+        for key, items in groups.items():
+            if key == "tool_length_mm":
+                _, value, why, driver = items[0]
+                if driver:
+                    warnings.append(f"{src}: the {module} tool length comes from {driver} at run time (the "
+                                    "tool table); the machine file has tool_length_mm 0: set it to the "
+                                    "program's tool if the CL data are tool tips")
+                line = f"tool_length_mm: {_num(value)}"
+                comment = why
+            else:
+                vec = [0.0, 0.0, 0.0]
+                for idx, value, _, _ in items:
+                    vec[idx] = value
+                line = f"{key}: [{', '.join(_num(v) for v in vec)}]"
+                comment = "; ".join(why for _, _, why, _ in items)
+            # zero is every preset's default: written as a comment, so that the file also loads
+            # where the key is not known yet
+            zero = line.endswith(": 0") or line.endswith("[0, 0, 0]")
+            L.append(f"  {'# ' if zero else ''}{line}   # mm; {comment}")
+        if args.get("sparm"):
+            L.append(f"  # {module} sparm={args['sparm']}: feedopt uses the {kind} kinematics throughout")
+        L.append("  # LinuxCNC's trt/tdr modules turn the rotaries opposite to the ISO sense unless their")
+        L.append("  # conventional-directions pin is set: check the sense of a test move before cutting")
+    # servo period
+    sp = ini_number(ini, "EMCMOT", "SERVO_PERIOD", warnings)
+    if sp is None:
+        warnings.append(f"{src}: [EMCMOT] SERVO_PERIOD is missing: LinuxCNC's default 1000000 ns is written")
+        sp = 1_000_000.0
+    L.append(f"servo_period_s: {_num(sp * 1e-9)}   # [EMCMOT] SERVO_PERIOD = {_num(sp)} ns")
+    # axes
+    L.append("axes:")
+    for name in names:
+        rot = name in "ABC"
+        joints = [j for j, c in enumerate(letters) if c == name]
+        secs = [f"AXIS_{name}"] + [f"JOINT_{j}" for j in joints]
+        present = [s for s in secs if s in ini.sections]
+        if not present:
+            raise InputError(ini.source, None, f"axis {name} of {kind}: neither [AXIS_{name}] nor "
+                             + (f"[JOINT_{joints[0]}]" if joints else "a joint") + " is in the INI")
+        L.append(f"  {name}:")
+        per = {}
+        for key in ("MIN_LIMIT", "MAX_LIMIT", "MAX_VELOCITY", "MAX_ACCELERATION", "MAX_JERK"):
+            per[key] = [(s, x) for s in present if (x := ini_number(ini, s, key, warnings)) is not None]
+        if name in servo:
+            for k, v in servo[name].items():
+                L.append(f"    {k}: {_flow(v)}")
+            L.append(f"    # servo model from {servo_from}")
+        else:
+            L.append(f"    plant: {ph(f'axes.{name}.plant')}   # {{Ka, Kt, rg, J, B}}: the INI holds no plant model")
+            pid = [f"{g} = {ini.get(s, g).value}" for s in present for g in ("P", "I", "D", "FF1", "FF2")
+                   if ini.get(s, g) is not None]
+            L.append(f"    pid: {ph(f'axes.{name}.pid')}     # {{Kp, Ki, Kd, Kvff, Kaff}}; or replace plant and pid by "
+                     "closed_loop/tracking from feedopt identify (--servo-from)")
+            if pid:
+                L.append(f"    # the INI's {', '.join(pid)} drive LinuxCNC's pid component, whose output "
+                         "goes to a drive the INI does not describe: not usable as feedopt's pid alone")
+            if servo:
+                warnings.append(f"--servo-from {servo_from}: no servo model for axis {name}: placeholders written")
+        scale = math.radians(deg) if rot else mm
+        unit = "rad" if rot else "mm"
+        lim, why = {}, []
+        for key, short in (("MAX_VELOCITY", "vmax"), ("MAX_ACCELERATION", "amax"), ("MAX_JERK", "jmax")):
+            if per[key]:
+                s, x = min(per[key], key=lambda sx: sx[1])
+                lim[short] = _num(x * scale)
+                why.append(f"{short} [{s}] {key} {_num(x)}")
+        for short, key in (("vmax", "MAX_VELOCITY"), ("amax", "MAX_ACCELERATION")):
+            if short not in lim:
+                lim[short] = ph(f"axes.{name}.limits.{short}")
+                why.append(f"{short}: no {key} in {', '.join(present)}")
+        if "jmax" not in lim:
+            if jerk_s is not None and lim["amax"] != PLACEHOLDER:
+                lim["jmax"] = _num(float(lim["amax"]) / jerk_s)
+                why.append(f"jmax = amax / {_num(jerk_s)} s (--jerk-from-accel)")
+            else:
+                lim["jmax"] = ph(f"axes.{name}.limits.jmax")
+                why.append("jmax: LinuxCNC holds none")
+        L.append(f"    limits: {{vmax: {lim['vmax']}, amax: {lim['amax']}, jmax: {lim['jmax']}}}   "
+                 f"# {unit}/s, /s^2, /s^3; {'; '.join(why)}")
+        lo = [x for _, x in per["MIN_LIMIT"]]
+        hi = [x for _, x in per["MAX_LIMIT"]]
+        if lo and hi:
+            tscale = deg if rot else mm
+            L.append(f"    travel_{'deg' if rot else 'mm'}: [{_num(max(lo) * tscale)}, {_num(min(hi) * tscale)}]"
+                     f"   # MIN_LIMIT, MAX_LIMIT")
+        else:
+            L.append("    # no travel: MIN_LIMIT and MAX_LIMIT are not both in the INI")
+    # tooltip
+    tan, why = {}, []
+    for key, alt, short in (("MAX_LINEAR_VELOCITY", "MAX_VELOCITY", "vmax"),
+                            ("MAX_LINEAR_ACCELERATION", "MAX_ACCELERATION", "amax"),
+                            ("MAX_LINEAR_JERK", None, "jmax")):
+        x, used = ini_number(ini, "TRAJ", key, warnings), key
+        if x is None and alt:
+            x, used = ini_number(ini, "TRAJ", alt, warnings), alt
+        if x is not None:
+            tan[short] = _num(x * mm)
+            why.append(f"{short} [TRAJ] {used} {_num(x)}")
+    for short in ("vmax", "amax"):
+        if short not in tan:
+            tan[short] = ph(f"tangential.{short}")
+            why.append(f"{short}: not in [TRAJ]")
+    if "jmax" not in tan:
+        if jerk_s is not None and tan["amax"] != PLACEHOLDER:
+            tan["jmax"] = _num(float(tan["amax"]) / jerk_s)
+            why.append(f"jmax = amax / {_num(jerk_s)} s")
+        else:
+            tan["jmax"] = ph("tangential.jmax")
+    L.append(f"tangential: {{vmax: {tan['vmax']}, amax: {tan['amax']}, jmax: {tan['jmax']}}}   "
+             f"# tooltip mm/s, mm/s^2, mm/s^3; {'; '.join(why)}")
+    L.append("contour:")
+    L.append(f"  position_mm: {_num(cum / 1000) if cum else ph('contour.position_mm')}   "
+             + ("# --contour-um" if cum else "# the tool tip's contour-error limit; LinuxCNC holds none"))
+    if rotary:
+        L.append(f"  orientation_rad: {_num(cmrad / 1000) if cmrad else ph('contour.orientation_rad')}   "
+                 + ("# --contour-mrad" if cmrad else "# the tool axis's contour-error limit; LinuxCNC holds none"))
+    hal = [v.value for k in ("HALFILE", "POSTGUI_HALFILE") for v in ini.all("HAL", k)
+           if not v.value.startswith("LIB:")]
+    if info and hal:
+        warnings.append(f"{src}: the HAL files {', '.join(hal)} are not read: a {module} pin they set "
+                        "overrides the geometry written (from the INI's HALCMD lines or LinuxCNC's defaults)")
+    return MachineDraft("\n".join(L) + "\n", kind, tuple(placeholders), tuple(warnings))
+
+
+def write_text_file(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it, renamed on success, with
+    the mode a new file normally gets (0666 less the umask; mkstemp's own is 0600)."""
+    p = Path(path)
+    mask = os.umask(0)
+    os.umask(mask)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+            f.flush()
+            os.fchmod(f.fileno(), 0o666 & ~mask)
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
