@@ -470,3 +470,87 @@ def _umask() -> int:
 def test_option_checks_in_the_library():
     with pytest.raises(FeedoptError, match="--contour-um: must be a positive finite number"):
         machine_from_linuxcnc("unused.ini", contour_um=-3)
+
+
+# Shaped like .../5axis/bridgemill/5axis.ini: 5axiskins with Y on two joints (1 and 6); the
+# pivot length is set in a HAL file, which feedopt does not read.
+BRIDGEMILL = """\
+[KINS]
+     JOINTS = 7
+ KINEMATICS = 5axiskins coordinates=xyzbcwy
+[HAL]
+HALFILE = LIB:basic_sim.tcl
+HALFILE = 5axisgui.hal
+[TRAJ]
+         COORDINATES = XYZBCWY
+        LINEAR_UNITS = mm
+       ANGULAR_UNITS = degree
+MAX_LINEAR_VELOCITY = 346.0
+MAX_LINEAR_ACCELERATION = 800.0
+[EMCMOT]
+SERVO_PERIOD = 1000000
+[AXIS_X]
+MIN_LIMIT = -500
+MAX_LIMIT = 500
+MAX_VELOCITY = 200
+MAX_ACCELERATION = 800
+[AXIS_Y]
+MIN_LIMIT = -500
+MAX_LIMIT = 500
+MAX_VELOCITY = 200
+MAX_ACCELERATION = 800
+[AXIS_Z]
+MIN_LIMIT = -500
+MAX_LIMIT = 100
+MAX_VELOCITY = 200
+MAX_ACCELERATION = 800
+[AXIS_B]
+MIN_LIMIT = -120
+MAX_LIMIT = 120
+MAX_VELOCITY = 60
+MAX_ACCELERATION = 200
+[AXIS_C]
+MIN_LIMIT = -36000
+MAX_LIMIT = 36000
+MAX_VELOCITY = 60
+MAX_ACCELERATION = 200
+[JOINT_1]
+MAX_VELOCITY = 200
+MAX_ACCELERATION = 800
+MIN_LIMIT = -500
+MAX_LIMIT = 500
+[JOINT_6]
+MAX_VELOCITY = 180
+MAX_ACCELERATION = 800
+MIN_LIMIT = -490
+MAX_LIMIT = 500
+"""
+
+
+def test_bridgemill_5axiskins_head_head(tmp_path):
+    # bc-head arrives with issue 15 item 1: the content is checked, not loaded
+    draft = machine_from_linuxcnc(ini_file(tmp_path, BRIDGEMILL))
+    doc = yaml.safe_load(draft.text)
+    assert draft.kind == "bc-head" and list(doc["axes"]) == ["X", "Y", "Z", "B", "C"]
+    # LinuxCNC's 5axiskins pivot length when nothing in the INI sets it
+    assert doc["kinematics"]["tool_length_mm"] == 250
+    assert "pivot-length not set in the INI: LinuxCNC's default 250" in draft.text
+    assert any("5axisgui.hal" in w for w in draft.warnings)
+    # Y runs on joints 1 and 6: the tightest of [AXIS_Y], [JOINT_1], [JOINT_6]
+    y = doc["axes"]["Y"]
+    assert y["limits"]["vmax"] == 180 and y["travel_mm"] == [-490, 500]
+    assert doc["axes"]["B"]["travel_deg"] == [-120, 120]
+    assert doc["axes"]["C"]["limits"]["amax"] == pytest.approx(math.radians(200), rel=1e-15)
+
+
+def test_pivot_length_from_halcmd(tmp_path):
+    text = BRIDGEMILL.replace("HALFILE = 5axisgui.hal\n", "HALCMD = setp 5axiskins.pivot-length 10\n")
+    text = text.replace("LINEAR_UNITS = mm", "LINEAR_UNITS = in")
+    doc = yaml.safe_load(machine_from_linuxcnc(ini_file(tmp_path, text)).text)
+    assert doc["kinematics"]["tool_length_mm"] == pytest.approx(254.0, rel=1e-15)
+
+
+@pytest.mark.parametrize("cmd", [["machine"], ["machine", "from-linuxcnc"]])
+def test_help_has_example(cmd):
+    r = invoke(*cmd, "--help")
+    assert r.exit_code == 0 and "Example" in r.output and "from-linuxcnc" in r.output

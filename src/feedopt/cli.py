@@ -881,7 +881,12 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
 
 @main.group("machine")
 def machine_group():
-    """Machine files: make one from a LinuxCNC configuration."""
+    """Machine files: make one from a LinuxCNC configuration.
+
+    \b
+    Example:
+      feedopt machine from-linuxcnc xyzac-trt.ini -o xyzac.yaml
+    """
 
 
 @machine_group.command("from-linuxcnc")
