@@ -235,3 +235,23 @@ def test_validate_and_inspect_show_the_gains(tmp_path):
     # without feed-forward the validate table keeps its columns
     r = CliRunner().invoke(main, ["validate", str(ROOT / "configs" / "thesis-5axis-ac.yaml")])
     assert r.exit_code == 0 and "Kvff" not in r.stderr
+
+
+def test_planar_run_with_acceleration_feedforward_predicts_the_simulation(tmp_path):
+    # end to end with a proper (num and den of equal degree) G: the response model along the
+    # optimizer's time law against the ZOH simulation of the written schedule
+    from feedopt.pipeline import RunOptions, compute
+
+    text = (ROOT / "configs" / "thesis-2axis.yaml").read_text(encoding="utf-8")
+    for old, ff in (("Kd: 0.3}", "Kd: 0.3, Kvff: 0.0047, Kaff: 0.0007}"),
+                    ("Kd: 0.3670}", "Kd: 0.3670, Kvff: 0.009, Kaff: 0.00086}")):
+        assert text.count(old) == 1
+        text = text.replace(old, ff)
+    path = tmp_path / "ff.yaml"
+    path.write_text(text, encoding="utf-8")
+    m = load_machine(path)
+    assert all(len(a.num) == len(a.den) for a in m.axes)
+    res = compute(ROOT / "samples" / "planar_corners.ngc", path, RunOptions(contour_model="series"))
+    v, p = res.summary["verified"], res.summary["predicted"]
+    assert v["ok"] and v["rounds"] == 0
+    assert p["max_contour_position_mm"] == pytest.approx(v["max_contour_position_mm"], rel=0.01)

@@ -554,3 +554,18 @@ def test_pivot_length_from_halcmd(tmp_path):
 def test_help_has_example(cmd):
     r = invoke(*cmd, "--help")
     assert r.exit_code == 0 and "Example" in r.output and "from-linuxcnc" in r.output
+
+
+def test_xyzbc_trt_with_all_options_validates(tmp_path):
+    text = (XYZAC_TRT.format(dy=0, dz=0).replace("xyzac-trt", "xyzbc-trt").replace("XYZAC", "XYZBC")
+            .replace("[AXIS_A]", "[AXIS_B]"))
+    out = tmp_path / "bc.yaml"
+    r = invoke("machine", "from-linuxcnc", ini_file(tmp_path, text), "-o", out, "--jerk-from-accel", "0.1",
+               "--contour-um", "20", "--contour-mrad", "1", "--servo-from", ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")
+    assert r.exit_code == 0, r.output
+    m = load_machine(out)
+    assert m.kinematics.kind == "bc-table" and m.axis_names == ("X", "Y", "Z", "B", "C")
+    assert m.axis("B").limits.vmax == pytest.approx(math.radians(30), rel=1e-15)
+    assert m.axis("B").travel == pytest.approx((math.radians(-100), math.radians(50)), rel=1e-15)
+    ref = load_machine(ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")
+    assert m.axis("C").num == ref.axis("C").num and m.axis("C").den == ref.axis("C").den
