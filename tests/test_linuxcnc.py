@@ -569,3 +569,20 @@ def test_xyzbc_trt_with_all_options_validates(tmp_path):
     assert m.axis("B").travel == pytest.approx((math.radians(-100), math.radians(50)), rel=1e-15)
     ref = load_machine(ROOT / "configs" / "linuxcnc-xyzbc-trt.yaml")
     assert m.axis("C").num == ref.axis("C").num and m.axis("C").den == ref.axis("C").den
+
+
+def test_trivkins_xyz_and_latin1_comments(tmp_path):
+    text = ("# Fr\xe4se mit drei Achsen\n[KINS]\nKINEMATICS = trivkins\n[TRAJ]\nCOORDINATES = X Y Z\n"
+            "LINEAR_UNITS = mm\nMAX_LINEAR_VELOCITY = 50\nMAX_LINEAR_ACCELERATION = 500\n"
+            "[EMCMOT]\nSERVO_PERIOD = 1000000\n"
+            + "".join(f"[AXIS_{a}]\nMAX_VELOCITY = 40\nMAX_ACCELERATION = 400\n" for a in "XYZ"))
+    p = tmp_path / "mill.ini"
+    p.write_bytes(text.encode("latin-1"))
+    draft = machine_from_linuxcnc(p, 0.05, 10, None, str(ROOT / "configs" / "thesis-5axis-ac.yaml"))
+    assert draft.kind == "xyz" and "not UTF-8 text; read as Latin-1" in draft.warnings[0]
+    m = parse_machine(draft.text, "mill.yaml")
+    assert m.axis_names == ("X", "Y", "Z") and m.axis("Z").limits.jmax == pytest.approx(8000.0)
+    assert m.contour_position_mm == pytest.approx(0.01) and m.tangential.vmax == 50
+    with pytest.raises(InputError, match="NUL byte"):
+        p.write_bytes(b"[KINS]\0")
+        linuxcnc.read_ini(p)

@@ -68,16 +68,25 @@ def read_ini(path: str | Path) -> Ini:
     """Read a LinuxCNC INI file (see the module docstring for the rules)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8", errors="strict")
+        data = p.read_bytes()
     except FileNotFoundError:
         raise InputError(str(p), None, "INI file not found") from None
-    except UnicodeDecodeError as exc:
-        line = exc.object[:exc.start].count(b"\n") + 1
-        raise InputError(str(p), line, f"byte 0x{exc.object[exc.start]:02x} is not UTF-8 text "
-                         "(is this a LinuxCNC INI file?)") from None
     except OSError as exc:
         raise InputError(str(p), None, f"cannot read: {exc.strerror or exc}") from None
-    return parse_ini(text, str(p), p.parent)
+    if b"\0" in data:
+        raise InputError(str(p), data[:data.index(b"\0")].count(b"\n") + 1,
+                         "a NUL byte: this is not a text file (is it a LinuxCNC INI file?)")
+    try:
+        text, note = data.decode("utf-8"), None
+    except UnicodeDecodeError as exc:
+        # LinuxCNC reads bytes; older configurations have Latin-1 comments (the values feedopt
+        # reads are ASCII either way)
+        line = data[:exc.start].count(b"\n") + 1
+        text, note = data.decode("latin-1"), f"{p}:{line}: not UTF-8 text; read as Latin-1"
+    ini = parse_ini(text, str(p), p.parent)
+    if note:
+        ini = Ini(ini.source, ini.sections, ini.section_lines, (note,) + ini.warnings)
+    return ini
 
 
 _INCLUDE = re.compile(r"^\s*#INCLUDE\s+(\S.*?)\s*$")
