@@ -417,6 +417,161 @@ def _flow(value) -> str:
     return yaml.safe_dump(value, default_flow_style=True, width=10_000, sort_keys=False).strip()
 
 
+@dataclass
+class _Context:
+    """What the parts of one conversion share: the INI, its unit factors, the options, and
+    the warnings and placeholders collected on the way."""
+
+    ini: Ini
+    src: str
+    mm: float                      #: mm per INI length unit
+    deg: float                     #: degrees per INI angle unit
+    jerk_s: float | None
+    warnings: list
+    placeholders: list = field(default_factory=list)
+
+    def placeholder(self, key: str) -> str:
+        self.placeholders.append(key)
+        return PLACEHOLDER
+
+    def number(self, section: str, key: str) -> float | None:
+        return ini_number(self.ini, section, key, self.warnings)
+
+    def jerk(self, amax: str, key: str) -> tuple[str, str]:
+        """jmax from --jerk-from-accel (a placeholder without it) and why."""
+        if self.jerk_s is not None and amax != PLACEHOLDER:
+            return _num(float(amax) / self.jerk_s), f"jmax = amax / {_num(self.jerk_s)} s (--jerk-from-accel)"
+        return self.placeholder(key), "jmax: LinuxCNC holds none"
+
+
+#: the machine axes of each kinematics type
+_TYPE_AXES = {"ac-table": "XYZAC", "bc-table": "XYZBC", "ab-table": "XYZAB", "bc-head": "XYZBC",
+              "b-head-c-table": "XYZBC", "xyz": "XYZ", "xy": "XY"}
+
+
+def _header(cx: _Context, lin_text: str, ang_text: str | None, stem: str) -> list[str]:
+    machine = cx.ini.get("EMC", "MACHINE")
+    return [f"# Machine file made by feedopt machine from-linuxcnc from {cx.src}",
+            f"# ({machine.value if machine else 'no [EMC] MACHINE'}).",
+            "# Read from the INI: kinematics module, limits and travel per axis ([AXIS_*] and [JOINT_*]:",
+            "# the tighter where both give one), tooltip limits ([TRAJ]), servo period ([EMCMOT]),",
+            f"# units ([TRAJ] LINEAR_UNITS = {lin_text}" + (f", ANGULAR_UNITS = {ang_text}" if ang_text else "")
+            + "; written in mm and rad, travel in degrees).",
+            "# A LinuxCNC configuration holds no servo loop model (plant and gains of the loop that",
+            "# follows the commands), no jerk limits (unless MAX_JERK) and no contour tolerances: those",
+            f"# keys read {PLACEHOLDER} until filled in (feedopt validate names each), or come from the",
+            "# options --servo-from, --jerk-from-accel, --contour-um, --contour-mrad.",
+            f"name: {_flow(stem)}"]
+
+
+def _kinematics_lines(cx: _Context, kind: str, module: str, letters: str, info: KinsModule | None,
+                      args: dict, kins_line: IniValue) -> list[str]:
+    L = ["kinematics:",
+         f"  type: {kind}" + (f"          # {info.note}" if info else f"          # {module}: joints {letters}"),
+         f"  # from [KINS] KINEMATICS = {kins_line.value} ({kins_line.where})"]
+    if info is None:
+        return L
+    groups: dict = {}
+    for (key, idx), (value, why, driver) in _hal_params(cx.ini, module, info, cx.warnings).items():
+        groups.setdefault(key, []).append((idx, value * cx.mm, why, driver))
+    for key, items in groups.items():
+        if key == "tool_length_mm":
+            _, value, comment, driver = items[0]
+            if driver:
+                cx.warnings.append(f"{cx.src}: the {module} tool length comes from {driver} at run time (the "
+                                   "tool table); the machine file has tool_length_mm 0: set it to the "
+                                   "program's tool if the CL data are tool tips")
+            line = f"tool_length_mm: {_num(value)}"
+        else:
+            vec = [0.0, 0.0, 0.0]
+            for idx, value, _, _ in items:
+                vec[idx] = value
+            line = f"{key}: [{', '.join(_num(v) for v in vec)}]"
+            comment = "; ".join(why for _, _, why, _ in items)
+        # zero is every preset's default: written as a comment, so that the file also loads
+        # where the key is not known yet
+        zero = line.endswith(": 0") or line.endswith("[0, 0, 0]")
+        L.append(f"  {'# ' if zero else ''}{line}   # mm; {comment}")
+    if args.get("sparm"):
+        L.append(f"  # {module} sparm={args['sparm']}: feedopt uses the {kind} kinematics throughout")
+    L.append("  # LinuxCNC's trt/tdr modules turn the rotaries opposite to the ISO sense unless their")
+    L.append("  # conventional-directions pin is set: check the sense of a test move before cutting")
+    return L
+
+
+def _servo_lines(cx: _Context, name: str, present: list[str], servo: dict, servo_from: str | None) -> list[str]:
+    if name in servo:
+        return [f"    {k}: {_flow(v)}" for k, v in servo[name].items()] + [f"    # servo model from {servo_from}"]
+    if servo:
+        cx.warnings.append(f"--servo-from {servo_from}: no servo model for axis {name}: placeholders written")
+    L = [f"    plant: {cx.placeholder(f'axes.{name}.plant')}   # {{Ka, Kt, rg, J, B}}: the INI holds no plant model",
+         f"    pid: {cx.placeholder(f'axes.{name}.pid')}     # {{Kp, Ki, Kd, Kvff, Kaff}}; or replace plant and pid "
+         "by closed_loop/tracking from feedopt identify (--servo-from)"]
+    gains = [f"{g} = {cx.ini.get(s, g).value}" for s in present for g in ("P", "I", "D", "FF1", "FF2")
+             if cx.ini.get(s, g) is not None]
+    if gains:
+        L.append(f"    # the INI's {', '.join(gains)} drive LinuxCNC's pid component, whose output "
+                 "goes to a drive the INI does not describe: not usable as feedopt's pid alone")
+    return L
+
+
+def _axis_lines(cx: _Context, kind: str, name: str, letters: str, servo: dict, servo_from: str | None) -> list[str]:
+    """One axis: servo model, limits (the tightest of [AXIS_L] and its joints) and travel."""
+    rot = name in "ABC"
+    joints = [j for j, c in enumerate(letters) if c == name]
+    present = [s for s in [f"AXIS_{name}"] + [f"JOINT_{j}" for j in joints] if s in cx.ini.sections]
+    if not present:
+        raise InputError(cx.ini.source, None, f"axis {name} of {kind}: neither [AXIS_{name}] nor "
+                         + (f"[JOINT_{joints[0]}]" if joints else "a joint") + " is in the INI")
+    per = {key: [(s, x) for s in present if (x := cx.number(s, key)) is not None]
+           for key in ("MIN_LIMIT", "MAX_LIMIT", "MAX_VELOCITY", "MAX_ACCELERATION", "MAX_JERK")}
+    L = [f"  {name}:"] + _servo_lines(cx, name, present, servo, servo_from)
+    scale = math.radians(cx.deg) if rot else cx.mm
+    lim, why = {}, []
+    for key, short in (("MAX_VELOCITY", "vmax"), ("MAX_ACCELERATION", "amax"), ("MAX_JERK", "jmax")):
+        if per[key]:
+            s, x = min(per[key], key=lambda sx: sx[1])
+            lim[short] = _num(x * scale)
+            why.append(f"{short} [{s}] {key} {_num(x)}")
+        elif short != "jmax":
+            lim[short] = cx.placeholder(f"axes.{name}.limits.{short}")
+            why.append(f"{short}: no {key} in {', '.join(present)}")
+    if "jmax" not in lim:
+        lim["jmax"], reason = cx.jerk(lim["amax"], f"axes.{name}.limits.jmax")
+        why.append(reason)
+    L.append(f"    limits: {{vmax: {lim['vmax']}, amax: {lim['amax']}, jmax: {lim['jmax']}}}   "
+             f"# {'rad' if rot else 'mm'}/s, /s^2, /s^3; {'; '.join(why)}")
+    lo, hi = [x for _, x in per["MIN_LIMIT"]], [x for _, x in per["MAX_LIMIT"]]
+    if lo and hi:
+        t = cx.deg if rot else cx.mm
+        L.append(f"    travel_{'deg' if rot else 'mm'}: [{_num(max(lo) * t)}, {_num(min(hi) * t)}]   # MIN_LIMIT, MAX_LIMIT")
+    else:
+        L.append("    # no travel: MIN_LIMIT and MAX_LIMIT are not both in the INI")
+    return L
+
+
+def _tangential_line(cx: _Context) -> str:
+    """The tooltip limits from [TRAJ] (LinuxCNC's older names as a fallback)."""
+    tan, why = {}, []
+    for key, alt, short in (("MAX_LINEAR_VELOCITY", "MAX_VELOCITY", "vmax"),
+                            ("MAX_LINEAR_ACCELERATION", "MAX_ACCELERATION", "amax"),
+                            ("MAX_LINEAR_JERK", None, "jmax")):
+        x, used = cx.number("TRAJ", key), key
+        if x is None and alt:
+            x, used = cx.number("TRAJ", alt), alt
+        if x is not None:
+            tan[short] = _num(x * cx.mm)
+            why.append(f"{short} [TRAJ] {used} {_num(x)}")
+        elif short != "jmax":
+            tan[short] = cx.placeholder(f"tangential.{short}")
+            why.append(f"{short}: not in [TRAJ]")
+    if "jmax" not in tan:
+        tan["jmax"], reason = cx.jerk(tan["amax"], "tangential.jmax")
+        why.append(reason)
+    return (f"tangential: {{vmax: {tan['vmax']}, amax: {tan['amax']}, jmax: {tan['jmax']}}}   "
+            f"# tooltip mm/s, mm/s^2, mm/s^3; {'; '.join(why)}")
+
+
 def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None = None,
                           contour_um: float | None = None, contour_mrad: float | None = None,
                           servo_from: str | None = None) -> MachineDraft:
@@ -436,167 +591,37 @@ def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None 
     cmrad = _positive(contour_mrad, "--contour-mrad")
     servo = _servo_models(servo_from)
     ini = read_ini(ini_path)
-    warnings = list(ini.warnings)
     module, letters, info, args, kins_line = _kinematics(ini)
     kind = info.kind if info else ("xyz" if "Z" in letters else "xy")
-    names = {"ac-table": "XYZAC", "bc-table": "XYZBC", "ab-table": "XYZAB", "bc-head": "XYZBC",
-             "b-head-c-table": "XYZBC", "xyz": "XYZ", "xy": "XY"}[kind]
+    names = _TYPE_AXES[kind]
     lin, lin_text = _units(ini, "LINEAR_UNITS", _LINEAR_UNITS, "linear")
-    mm = 1.0 / lin                                           # mm per INI unit
-    rotary = [a for a in names if a in "ABC"]
-    deg = 1.0
-    if rotary:
-        ang, ang_text = _units(ini, "ANGULAR_UNITS", _ANGULAR_UNITS, "angular")
-        deg = 1.0 / ang                                      # degrees per INI unit
-    placeholders: list[str] = []
-
-    def ph(key: str) -> str:
-        placeholders.append(key)
-        return PLACEHOLDER
-
+    rotary = any(a in "ABC" for a in names)
+    ang, ang_text = _units(ini, "ANGULAR_UNITS", _ANGULAR_UNITS, "angular") if rotary else (1.0, None)
     src = Path(ini_path).name
-    L = [f"# Machine file made by feedopt machine from-linuxcnc from {src}",
-         f"# ({ini.get('EMC', 'MACHINE').value if ini.get('EMC', 'MACHINE') else 'no [EMC] MACHINE'}).",
-         "# Read from the INI: kinematics module, limits and travel per axis ([AXIS_*] and [JOINT_*]:",
-         "# the tighter where both give one), tooltip limits ([TRAJ]), servo period ([EMCMOT]),",
-         f"# units ([TRAJ] LINEAR_UNITS = {lin_text}" + (f", ANGULAR_UNITS = {ang_text}" if rotary else "")
-         + "; written in mm and rad, travel in degrees).",
-         "# A LinuxCNC configuration holds no servo loop model (plant and gains of the loop that",
-         "# follows the commands), no jerk limits (unless MAX_JERK) and no contour tolerances: those",
-         f"# keys read {PLACEHOLDER} until filled in (feedopt validate names each), or come from the",
-         "# options --servo-from, --jerk-from-accel, --contour-um, --contour-mrad.",
-         f"name: {_flow(Path(ini_path).stem)}"]
-    # kinematics
-    L.append("kinematics:")
-    L.append(f"  type: {kind}" + (f"          # {info.note}" if info else f"          # {module}: joints {letters}"))
-    L.append(f"  # from [KINS] KINEMATICS = {kins_line.value} ({kins_line.where})")
-    if info:
-        vals = _hal_params(ini, module, info, warnings)
-        groups: dict = {}
-        for (key, idx), (value, why, driver) in vals.items():
-            groups.setdefault(key, []).append((idx, value * mm, why, driver))
-        for key, items in groups.items():
-            if key == "tool_length_mm":
-                _, value, why, driver = items[0]
-                if driver:
-                    warnings.append(f"{src}: the {module} tool length comes from {driver} at run time (the "
-                                    "tool table); the machine file has tool_length_mm 0: set it to the "
-                                    "program's tool if the CL data are tool tips")
-                line = f"tool_length_mm: {_num(value)}"
-                comment = why
-            else:
-                vec = [0.0, 0.0, 0.0]
-                for idx, value, _, _ in items:
-                    vec[idx] = value
-                line = f"{key}: [{', '.join(_num(v) for v in vec)}]"
-                comment = "; ".join(why for _, _, why, _ in items)
-            # zero is every preset's default: written as a comment, so that the file also loads
-            # where the key is not known yet
-            zero = line.endswith(": 0") or line.endswith("[0, 0, 0]")
-            L.append(f"  {'# ' if zero else ''}{line}   # mm; {comment}")
-        if args.get("sparm"):
-            L.append(f"  # {module} sparm={args['sparm']}: feedopt uses the {kind} kinematics throughout")
-        L.append("  # LinuxCNC's trt/tdr modules turn the rotaries opposite to the ISO sense unless their")
-        L.append("  # conventional-directions pin is set: check the sense of a test move before cutting")
-    # servo period
-    sp = ini_number(ini, "EMCMOT", "SERVO_PERIOD", warnings)
+    cx = _Context(ini, src, 1.0 / lin, 1.0 / ang, jerk_s, list(ini.warnings))
+    L = _header(cx, lin_text, ang_text, Path(ini_path).stem)
+    L += _kinematics_lines(cx, kind, module, letters, info, args, kins_line)
+    sp = cx.number("EMCMOT", "SERVO_PERIOD")
     if sp is None:
-        warnings.append(f"{src}: [EMCMOT] SERVO_PERIOD is missing: LinuxCNC's default 1000000 ns is written")
+        cx.warnings.append(f"{src}: [EMCMOT] SERVO_PERIOD is missing: LinuxCNC's default 1000000 ns is written")
         sp = 1_000_000.0
     L.append(f"servo_period_s: {_num(sp * 1e-9)}   # [EMCMOT] SERVO_PERIOD = {_num(sp)} ns")
-    # axes
     L.append("axes:")
     for name in names:
-        rot = name in "ABC"
-        joints = [j for j, c in enumerate(letters) if c == name]
-        secs = [f"AXIS_{name}"] + [f"JOINT_{j}" for j in joints]
-        present = [s for s in secs if s in ini.sections]
-        if not present:
-            raise InputError(ini.source, None, f"axis {name} of {kind}: neither [AXIS_{name}] nor "
-                             + (f"[JOINT_{joints[0]}]" if joints else "a joint") + " is in the INI")
-        L.append(f"  {name}:")
-        per = {}
-        for key in ("MIN_LIMIT", "MAX_LIMIT", "MAX_VELOCITY", "MAX_ACCELERATION", "MAX_JERK"):
-            per[key] = [(s, x) for s in present if (x := ini_number(ini, s, key, warnings)) is not None]
-        if name in servo:
-            for k, v in servo[name].items():
-                L.append(f"    {k}: {_flow(v)}")
-            L.append(f"    # servo model from {servo_from}")
-        else:
-            L.append(f"    plant: {ph(f'axes.{name}.plant')}   # {{Ka, Kt, rg, J, B}}: the INI holds no plant model")
-            pid = [f"{g} = {ini.get(s, g).value}" for s in present for g in ("P", "I", "D", "FF1", "FF2")
-                   if ini.get(s, g) is not None]
-            L.append(f"    pid: {ph(f'axes.{name}.pid')}     # {{Kp, Ki, Kd, Kvff, Kaff}}; or replace plant and pid by "
-                     "closed_loop/tracking from feedopt identify (--servo-from)")
-            if pid:
-                L.append(f"    # the INI's {', '.join(pid)} drive LinuxCNC's pid component, whose output "
-                         "goes to a drive the INI does not describe: not usable as feedopt's pid alone")
-            if servo:
-                warnings.append(f"--servo-from {servo_from}: no servo model for axis {name}: placeholders written")
-        scale = math.radians(deg) if rot else mm
-        unit = "rad" if rot else "mm"
-        lim, why = {}, []
-        for key, short in (("MAX_VELOCITY", "vmax"), ("MAX_ACCELERATION", "amax"), ("MAX_JERK", "jmax")):
-            if per[key]:
-                s, x = min(per[key], key=lambda sx: sx[1])
-                lim[short] = _num(x * scale)
-                why.append(f"{short} [{s}] {key} {_num(x)}")
-        for short, key in (("vmax", "MAX_VELOCITY"), ("amax", "MAX_ACCELERATION")):
-            if short not in lim:
-                lim[short] = ph(f"axes.{name}.limits.{short}")
-                why.append(f"{short}: no {key} in {', '.join(present)}")
-        if "jmax" not in lim:
-            if jerk_s is not None and lim["amax"] != PLACEHOLDER:
-                lim["jmax"] = _num(float(lim["amax"]) / jerk_s)
-                why.append(f"jmax = amax / {_num(jerk_s)} s (--jerk-from-accel)")
-            else:
-                lim["jmax"] = ph(f"axes.{name}.limits.jmax")
-                why.append("jmax: LinuxCNC holds none")
-        L.append(f"    limits: {{vmax: {lim['vmax']}, amax: {lim['amax']}, jmax: {lim['jmax']}}}   "
-                 f"# {unit}/s, /s^2, /s^3; {'; '.join(why)}")
-        lo = [x for _, x in per["MIN_LIMIT"]]
-        hi = [x for _, x in per["MAX_LIMIT"]]
-        if lo and hi:
-            tscale = deg if rot else mm
-            L.append(f"    travel_{'deg' if rot else 'mm'}: [{_num(max(lo) * tscale)}, {_num(min(hi) * tscale)}]"
-                     f"   # MIN_LIMIT, MAX_LIMIT")
-        else:
-            L.append("    # no travel: MIN_LIMIT and MAX_LIMIT are not both in the INI")
-    # tooltip
-    tan, why = {}, []
-    for key, alt, short in (("MAX_LINEAR_VELOCITY", "MAX_VELOCITY", "vmax"),
-                            ("MAX_LINEAR_ACCELERATION", "MAX_ACCELERATION", "amax"),
-                            ("MAX_LINEAR_JERK", None, "jmax")):
-        x, used = ini_number(ini, "TRAJ", key, warnings), key
-        if x is None and alt:
-            x, used = ini_number(ini, "TRAJ", alt, warnings), alt
-        if x is not None:
-            tan[short] = _num(x * mm)
-            why.append(f"{short} [TRAJ] {used} {_num(x)}")
-    for short in ("vmax", "amax"):
-        if short not in tan:
-            tan[short] = ph(f"tangential.{short}")
-            why.append(f"{short}: not in [TRAJ]")
-    if "jmax" not in tan:
-        if jerk_s is not None and tan["amax"] != PLACEHOLDER:
-            tan["jmax"] = _num(float(tan["amax"]) / jerk_s)
-            why.append(f"jmax = amax / {_num(jerk_s)} s")
-        else:
-            tan["jmax"] = ph("tangential.jmax")
-    L.append(f"tangential: {{vmax: {tan['vmax']}, amax: {tan['amax']}, jmax: {tan['jmax']}}}   "
-             f"# tooltip mm/s, mm/s^2, mm/s^3; {'; '.join(why)}")
+        L += _axis_lines(cx, kind, name, letters, servo, servo_from)
+    L.append(_tangential_line(cx))
     L.append("contour:")
-    L.append(f"  position_mm: {_num(cum / 1000) if cum else ph('contour.position_mm')}   "
+    L.append(f"  position_mm: {_num(cum / 1000) if cum else cx.placeholder('contour.position_mm')}   "
              + ("# --contour-um" if cum else "# the tool tip's contour-error limit; LinuxCNC holds none"))
     if rotary:
-        L.append(f"  orientation_rad: {_num(cmrad / 1000) if cmrad else ph('contour.orientation_rad')}   "
+        L.append(f"  orientation_rad: {_num(cmrad / 1000) if cmrad else cx.placeholder('contour.orientation_rad')}   "
                  + ("# --contour-mrad" if cmrad else "# the tool axis's contour-error limit; LinuxCNC holds none"))
     hal = [v.value for k in ("HALFILE", "POSTGUI_HALFILE") for v in ini.all("HAL", k)
            if not v.value.startswith("LIB:")]
     if info and hal:
-        warnings.append(f"{src}: the HAL files {', '.join(hal)} are not read: a {module} pin they set "
-                        "overrides the geometry written (from the INI's HALCMD lines or LinuxCNC's defaults)")
-    return MachineDraft("\n".join(L) + "\n", kind, tuple(placeholders), tuple(warnings))
+        cx.warnings.append(f"{src}: the HAL files {', '.join(hal)} are not read: a {module} pin they set "
+                           "overrides the geometry written (from the INI's HALCMD lines or LinuxCNC's defaults)")
+    return MachineDraft("\n".join(L) + "\n", kind, tuple(cx.placeholders), tuple(cx.warnings))
 
 
 def write_text_file(path: str | Path, text: str) -> None:
