@@ -357,14 +357,17 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
         t.add_row("C held at singularity", ", ".join(map(str, rep["singular_lines"][:10])))
     c.print(t)
     at = Table(title="axes")
-    for col in ("axis", "min", "max", "bandwidth [rad/s]", "K1 [s]", "K2 [s^2]", "K3 [s^3]"):
+    ff = any(a.get("Kvff") or a.get("Kaff") for a in rep["axes"].values())
+    for col in ("axis", "min", "max", "bandwidth [rad/s]", "K1 [s]", "K2 [s^2]", "K3 [s^3]") \
+            + (("Kvff", "Kaff") if ff else ()):
         at.add_column(col, justify="right")
     for name, a in rep["axes"].items():
         r = rep["axis_ranges"][name]
         lo, hi = (f"{r['min_deg']:.3f} deg", f"{r['max_deg']:.3f} deg") if "min_deg" in r else \
                  (f"{r['min_mm']:.3f} mm", f"{r['max_mm']:.3f} mm")
         bw = "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}"
-        at.add_row(name, lo, hi, bw, f"{a['K1']:.4g}", f"{a['K2']:.4g}", f"{a['K3']:.4g}")
+        at.add_row(name, lo, hi, bw, f"{a['K1']:.4g}", f"{a['K2']:.4g}", f"{a['K3']:.4g}",
+                   *((f"{a['Kvff']:.6g}", f"{a['Kaff']:.6g}") if ff else ()))
     c.print(at)
 
 
@@ -606,6 +609,7 @@ def validate(machine_file, as_json, quiet):
         axes.append({"name": a.name, "unit": a.unit, "vmax": a.limits.vmax, "amax": a.limits.amax,
                      "jmax": a.limits.jmax, "K1": a.K[0], "K2": a.K[1], "K3": a.K[2],
                      "model": "closed loop" if a.num is not None else "K1..K3 only",
+                     "Kvff": a.Kvff, "Kaff": a.Kaff,
                      "bandwidth_rad_s": a.bandwidth_rad_s,
                      "travel": None if a.travel is None else
                      [math.degrees(v) if a.rotary else v for v in a.travel]})
@@ -614,7 +618,8 @@ def validate(machine_file, as_json, quiet):
             "tangential": {"vmax": m.tangential.vmax, "amax": m.tangential.amax, "jmax": m.tangential.jmax},
             "contour": {"position_mm": m.contour_position_mm, "orientation_rad": m.contour_orientation_rad,
                         "model": m.contour_model},
-            "valid": True}
+            "warnings": list(m.warnings), "valid": True}
+    _warn(m.warnings, quiet)
     if as_json:
         click.echo(dumps(info))
     if quiet:
@@ -627,12 +632,15 @@ def validate(machine_file, as_json, quiet):
             + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else "")
             + f" ({m.contour_model} model)")
     t = Table()
-    for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model"):
+    ff = any(a["Kvff"] or a["Kaff"] for a in axes)  # feed-forward columns only where there is some
+    for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model") \
+            + (("Kvff", "Kaff") if ff else ()):
         t.add_column(col, justify="left" if col in ("axis", "model") else "right")
     for a in axes:
         t.add_row(f"{a['name']} [{a['unit']}]", f"{a['vmax']:g}", f"{a['amax']:g}", f"{a['jmax']:g}",
                   f"{a['K1']:.4e}", f"{a['K2']:.4e}", f"{a['K3']:.4e}",
-                  "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}", a["model"])
+                  "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}", a["model"],
+                  *((f"{a['Kvff']:.6g}", f"{a['Kaff']:.6g}") if ff else ()))
     c.print(t)
 
 
@@ -874,3 +882,63 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
     c.print(t)
     c.print(f"wrote {output}" + (f" and {csv_path}" if csv_path else "")
             + "; check the start position and travel before running it")
+
+
+@main.group("machine")
+def machine_group():
+    """Machine files: make one from a LinuxCNC configuration.
+
+    \b
+    Example:
+      feedopt machine from-linuxcnc xyzac-trt.ini -o xyzac.yaml
+    """
+
+
+@machine_group.command("from-linuxcnc")
+@click.argument("config", metavar="CONFIG.ini", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", metavar="MACHINE.yaml", type=click.Path(dir_okay=False), default=None,
+              help="Write the machine file here (default: stdout).")
+@click.option("--jerk-from-accel", "jerk_from_accel_s", type=float, default=None, metavar="SECONDS",
+              help="Jerk limits jmax = amax / SECONDS where the INI has no MAX_JERK.")
+@click.option("--contour-um", type=float, default=None, help="Contour-error limit of the tool tip [um].")
+@click.option("--contour-mrad", type=float, default=None,
+              help="Contour-error limit of the tool axis [mrad] (5-axis machines).")
+@click.option("--servo-from", type=click.Path(dir_okay=False), default=None, metavar="MACHINE.yaml",
+              help="Take each axis's servo model (plant + pid, closed_loop, tracking) from this machine "
+                   "file, e.g. one written by feedopt identify.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+def from_linuxcnc(config, output, jerk_from_accel_s, contour_um, contour_mrad, servo_from, quiet):
+    """Write a machine file from a LinuxCNC configuration (its INI file).
+
+    Reads the kinematics module, the axis and joint limits, the units and the servo period. A
+    LinuxCNC configuration holds no servo loop model, jerk limits or contour tolerances: those
+    keys are written as FILL_ME placeholders, which `feedopt validate` refuses naming each, unless
+    the options give them. See docs/linuxcnc.md.
+
+    \b
+    Example:
+      feedopt machine from-linuxcnc xyzac-trt.ini -o xyzac.yaml --jerk-from-accel 0.05 \\
+          --contour-um 20 --contour-mrad 1 --servo-from identified.yaml
+    """
+    from .io.linuxcnc import machine_from_linuxcnc, write_text_file
+
+    try:
+        if servo_from is not None:
+            from .machine import load_machine
+
+            load_machine(servo_from)          # its own errors, with its file and line
+        draft = machine_from_linuxcnc(config, jerk_from_accel_s, contour_um, contour_mrad, servo_from)
+        if output:
+            try:
+                write_text_file(output, draft.text)
+            except OSError as exc:
+                raise FeedoptError(f"{output}: cannot write: {exc.strerror or exc}") from None
+    except FeedoptError as exc:
+        _fail(exc)
+    _warn(draft.warnings, quiet)
+    if not output:
+        click.echo(draft.text, nl=False)
+    if not quiet:
+        todo = (f"; {len(draft.placeholders)} placeholder(s) to fill in before use: "
+                + ", ".join(draft.placeholders)) if draft.placeholders else ""
+        click.echo(f"feedopt: {config} -> {output or 'stdout'} ({draft.kind}){todo}", err=True)

@@ -28,6 +28,13 @@ _TOP_KEYS = ("name", "description", "kinematics", "servo_period_s", "axes", "tan
 _AXIS_KEYS = ("plant", "pid", "closed_loop", "tracking", "limits", "travel_mm", "travel_deg")
 _PLANT_KEYS = ("Ka", "Kt", "rg", "J", "B")
 _PID_KEYS = ("Kp", "Ki", "Kd")
+#: optional feed-forward gains of the reference's velocity and acceleration (LinuxCNC's FF1, FF2)
+_FF_KEYS = ("Kvff", "Kaff")
+#: a feed-forward gain past the plant's B/K or J/K by more than this fraction gets a warning
+FF_OVER_TOL = 0.01
+#: what a machine file may hold where a value is still to be filled in (feedopt machine
+#: from-linuxcnc writes it for what a LinuxCNC configuration does not hold)
+PLACEHOLDER = "FILL_ME"
 _TRACK_KEYS = ("K1", "K2", "K3")
 _CLOSED_LOOP_KEYS = ("num", "den")
 #: a given closed loop G(s) must have |G(0) - 1| below this (a position loop follows a constant)
@@ -68,6 +75,9 @@ class Axis:
     travel: tuple[float, float] | None = None
     #: K came from the file's ``tracking`` (identified) rather than from G(s)
     K_from_file: bool = False
+    #: velocity and acceleration feed-forward gains of ``pid`` (0 without feed-forward)
+    Kvff: float = 0.0
+    Kaff: float = 0.0
 
     @property
     def unit(self) -> str:
@@ -95,6 +105,9 @@ class Machine:
     #: how the optimizer predicts each axis's tracking error: "response" (the loop's own
     #: response along the time law, response.py) or "series" (K1..K3, MODEL.md section 3)
     tracking_model: str = "response"
+    #: things in the file that are valid but probably not meant (e.g. over-compensating
+    #: feed-forward), for the commands to print
+    warnings: tuple[str, ...] = ()
 
     def axis(self, name: str) -> Axis:
         for a in self.axes:
@@ -163,6 +176,7 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _constru
 class _Ctx:
     def __init__(self, path: str):
         self.path = path
+        self.warnings: list[str] = []
 
     def fail(self, node, key, message):
         line = node.lines.get(key, node.line) if isinstance(node, _LineDict) else None
@@ -241,6 +255,7 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     if not isinstance(doc, dict):
         raise InputError(source, None, "a machine file is a YAML mapping with keys "
                          + ", ".join(_TOP_KEYS))
+    _refuse_placeholders(source, doc)
     ctx.mapping(doc, None, "", _TOP_KEYS, required=("kinematics", "axes", "tangential", "contour",
                                                       "servo_period_s"))
     kin_node = doc["kinematics"]
@@ -309,7 +324,68 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     problem = contour_model_problem(machine, model)
     if problem:
         ctx.fail(con, "model", f"contour.model: {problem}")
-    return replace(machine, contour_model=model)
+    return replace(machine, contour_model=model, warnings=tuple(ctx.warnings))
+
+
+#: what to fill in, by the key holding a placeholder (the last part of its path)
+_PLACEHOLDER_HINTS = {
+    "plant": "the plant {Ka, Kt, rg, J, B} (MODEL.md section 3), or delete plant and pid and give "
+             "closed_loop {num, den} or tracking {K1, K2, K3} (feedopt identify writes both)",
+    "pid": "the PID gains {Kp, Ki, Kd} (optional feed-forward Kvff, Kaff), or delete plant and pid and "
+           "give closed_loop {num, den} or tracking {K1, K2, K3} (feedopt identify writes both)",
+    "closed_loop": "the closed loop G(s) {num, den}, highest power first (feedopt identify writes it)",
+    "tracking": "the tracking-error coefficients {K1, K2, K3} (feedopt identify writes them)",
+    "jmax": "the jerk limit (per second^3; e.g. amax / 0.05 s)",
+    "amax": "the acceleration limit",
+    "vmax": "the velocity limit",
+    "position_mm": "the contour-error limit of the tool tip in mm (e.g. 0.02 for 20 um)",
+    "orientation_rad": "the contour-error limit of the tool axis in rad (e.g. 0.001)",
+    "servo_period_s": "the servo period in seconds (1 kHz is 0.001)",
+}
+#: the keys the placeholder check looks at (besides axis names): the schema's own
+_PLACEHOLDER_KEYS = frozenset(_TOP_KEYS + _AXIS_KEYS + _PLANT_KEYS + _PID_KEYS + _FF_KEYS + _TRACK_KEYS
+                              + _CLOSED_LOOP_KEYS + _LIMIT_KEYS + _CONTOUR_KEYS
+                              + ("type", "L_ac_z", "L_tya_z", "L_bc_z", "L_tyb_z", "tilt_branch",
+                                 "singular_tilt_rad", "rot_point_mm", "axis_offset_mm", "tool_length_mm"))
+#: keys where an explicit null means "not given" rather than a placeholder
+_NULL_ALLOWED = ("name", "description", "tilt_branch")
+
+
+def _refuse_placeholders(source: str, doc) -> None:
+    """Refuse the first placeholder (``FILL_ME``, or null in a key that needs a value), by
+    line, naming its key and what to fill in."""
+    found = []
+    seen = set()   # YAML anchors can make a node contain itself
+
+    def walk(node, path):
+        if isinstance(node, (dict, list)):
+            if id(node) in seen:
+                return
+            seen.add(id(node))
+        if isinstance(node, dict):
+            for k, v in node.items():
+                where = f"{path}.{k}" if path else str(k)
+                line = node.lines.get(k) if isinstance(node, _LineDict) else None
+                if k not in _PLACEHOLDER_KEYS and path != "axes":
+                    continue      # an unknown key: the schema check names it (with a suggestion)
+                if v == PLACEHOLDER or (v is None and k not in _NULL_ALLOWED):
+                    found.append((line or 0, where, str(k)))
+                else:
+                    walk(v, where)
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                if v == PLACEHOLDER or v is None:
+                    found.append((0, f"{path}[{i}]", path.rsplit(".", 1)[-1]))
+                else:
+                    walk(v, f"{path}[{i}]")
+
+    walk(doc, "")
+    if not found:
+        return
+    line, where, key = min(found, key=lambda f: (f[0] == 0, f[0]))
+    more = f" ({len(found) - 1} more placeholder{'s' if len(found) > 2 else ''} after it)" if len(found) > 1 else ""
+    raise InputError(source, line or None, f"{where}: placeholder, fill in "
+                     f"{_PLACEHOLDER_HINTS.get(key, 'a value')}{more}")
 
 
 def contour_model_problem(machine: Machine, model: str) -> str | None:
@@ -384,13 +460,16 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
             if k not in node:
                 ctx.fail(node, None, f"{where}: missing {k!r} (plant and pid go together)")
         pl = ctx.mapping(node, "plant", where + ".plant", _PLANT_KEYS, required=_PLANT_KEYS)
-        pid = ctx.mapping(node, "pid", where + ".pid", _PID_KEYS, required=_PID_KEYS)
+        pid = ctx.mapping(node, "pid", where + ".pid", _PID_KEYS + _FF_KEYS, required=_PID_KEYS)
         Ka, Kt, rg, J = (ctx.number(pl, k, where + ".plant") for k in ("Ka", "Kt", "rg", "J"))
         B = ctx.number(pl, "B", where + ".plant", allow_zero=True)
         Kp = ctx.number(pid, "Kp", where + ".pid")
         Ki = ctx.number(pid, "Ki", where + ".pid", allow_zero=True)
         Kd = ctx.number(pid, "Kd", where + ".pid", allow_zero=True)
-        num, den = servo.pid_closed_loop(Ka, Kt, rg, J, B, Kp, Ki, Kd)
+        Kvff, Kaff = (ctx.number(pid, k, where + ".pid", allow_zero=True) if k in pid else 0.0
+                      for k in _FF_KEYS)
+        _feedforward_warnings(ctx, where, Ka * Kt * rg, J, B, Kvff, Kaff)
+        num, den = servo.pid_closed_loop(Ka, Kt, rg, J, B, Kp, Ki, Kd, Kvff, Kaff)
         if not _stable(ctx, node, "pid", where, den):
             pls = ", ".join(f"{p.real:.4g}{p.imag:+.4g}j" for p in servo.poles(den))
             ctx.fail(node, "pid", f"{where}: the closed loop is unstable (poles {pls}); "
@@ -408,8 +487,26 @@ def _parse_axis(ctx: _Ctx, axes_node, name: str, rotary: bool) -> Axis:
     else:
         ctx.fail(node, None, f"{where}: needs a servo model: plant + pid, closed_loop (num, den), "
                  "or tracking (K1, K2, K3)")
+    ff = (Kvff, Kaff) if "pid" in node else (0.0, 0.0)
     return Axis(name, rotary, limits, K, None if num is None else tuple(float(v) for v in num),
-                None if den is None else tuple(float(v) for v in den), gain, travel, "tracking" in node)
+                None if den is None else tuple(float(v) for v in den), gain, travel, "tracking" in node,
+                *ff)
+
+
+def _feedforward_warnings(ctx: _Ctx, where: str, K: float, J: float, B: float, Kvff: float,
+                          Kaff: float) -> None:
+    r"""Warn about feed-forward past full compensation. The error is
+    :math:`E/R = s^2 ((J - K K_{aff}) s + (B - K K_{vff})) / \mathrm{den}(s)`: past
+    :math:`K_{vff} = B/K` the axis leads a ramp (K2 < 0), past :math:`K_{aff} = J/K` the
+    inertia term changes sign. Both are valid loops (same poles), so they are warnings."""
+    for key, gain, plant_key, full, what in (
+            ("Kvff", Kvff, "B", B / K, "friction: the axis runs ahead of a ramp (K2 < 0)"),
+            ("Kaff", Kaff, "J", J / K, "inertia: the error's s^3 term changes sign")):
+        if gain > full * (1.0 + FF_OVER_TOL):
+            ctx.warnings.append(
+                f"{ctx.path}: {where}.pid.{key} = {gain:.6g} exceeds {plant_key}/K = {full:.6g}"
+                + (f" by {gain / full - 1:.1%}" if full > 0 else "")
+                + f": the feed-forward over-compensates {what}")
 
 
 def _finite(v) -> bool:
