@@ -490,6 +490,8 @@ class _Window:
         vals, starts, rhs = [], [], []
         dense, dense_rhs = [], []
         B0, B1, B2 = self.band
+        #: grid points with a row in this LP (a step that breaks a limit elsewhere needs rows there)
+        self.row_points = np.zeros(self.g.size, dtype=bool)
         for r in rs:
             for m in range(r.value.shape[1]):
                 y = r.value[:, m]
@@ -507,6 +509,7 @@ class _Window:
                         sel = np.flatnonzero((z > NONLOCAL_THRESHOLD) & (every | peak | forced))
                     else:
                         sel = np.flatnonzero((z > threshold) & (self.on_uniform | peak | forced))
+                    self.row_points[sel] = True
                     if sel.size and r.jac is not None:
                         rows_ = sign * r.jac[sel]
                         keep = np.any(rows_ != 0.0, axis=1)
@@ -596,9 +599,10 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         trial = coef.copy()
         trial[lo:hi] = np.maximum(c + res.x, 0.0)
         trial, pointwise = _polished(win, trial)
-        broken = (pointwise > 1.0) & ~forced
+        broken = (pointwise > 1.0) & ~forced & ~win.row_points
         if broken.any():
-            # the LP did not see these points' rows: add them and solve again
+            # the LP did not see these points' rows: add them and solve again (where it saw
+            # them, its linearisation is what failed, and a shorter step is the remedy)
             forced |= broken
             continue
         worst = float(pointwise.max())

@@ -105,8 +105,8 @@ class _Loops:
     """The axes' closed loops, ZOH-discretised at the servo period and run chunk by chunk
     from rest: the filter states carry over, so the chunks give what one long filter does."""
 
-    def __init__(self, machine: Machine, q0: np.ndarray):
-        self.dt = machine.servo_period_s
+    def __init__(self, machine: Machine, q0: np.ndarray, dt: float | None = None):
+        self.dt = machine.servo_period_s if dt is None else dt
         self.q0 = np.asarray(q0, dtype=float)
         self.filters = []
         for ax in machine.axes:
@@ -141,7 +141,7 @@ class _Loops:
 
 def axis_response(machine: Machine, q_cmd: np.ndarray, dt: float) -> np.ndarray:
     """Actual axis positions for commands q_cmd (n, k) held at the servo period, from rest."""
-    return _Loops(machine, q_cmd[0]).step(q_cmd)
+    return _Loops(machine, q_cmd[0], dt).step(q_cmd)
 
 
 def _hermite3(x, y, dy, xq):
