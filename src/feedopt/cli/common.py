@@ -1,0 +1,163 @@
+"""Shared pieces of the ``feedopt`` commands: option decorators, the console, error and warning lines.
+
+Errors a user can fix print one line and exit 1; usage errors exit 2 (click's convention).
+"""
+from __future__ import annotations
+
+import sys
+
+import click
+
+from ..errors import FeedoptError
+
+#: machine.TRACKING_MODELS, spelled out so that --help imports nothing heavy
+TRACKING_MODELS = ("response", "series", "maclaurin", "fitted")
+
+_INPUT_FORMATS = click.Choice(["csv", "apt", "gcode"])
+
+
+def _machine_option(f):
+    return click.option("-m", "--machine", "machine_path", required=True, type=click.Path(dir_okay=False),
+                        envvar="FEEDOPT_MACHINE", show_envvar=True, help="Machine file (YAML).")(f)
+
+
+def _parse_start(ctx, param, value):
+    if value is None:
+        return None
+    name, sep, num = value.partition("=")
+    if not sep or name.strip().upper() != "Z":
+        raise click.BadParameter(f"{value!r}: give Z=<mm>, e.g. --start Z=0 (only Z can be set)")
+    try:
+        z = float(num)
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: {num.strip()!r} is not a number of mm") from None
+    if not abs(z) < float("inf"):
+        raise click.BadParameter(f"{value!r}: Z must be a finite number of mm")
+    return z
+
+
+def _parse_ignore_words(ctx, param, value):
+    from ..io.gcode import check_ignore_words
+
+    try:
+        return tuple(sorted(check_ignore_words(value)))
+    except FeedoptError as exc:
+        raise click.BadParameter(str(exc).replace("--ignore-word ", "", 1)) from None
+
+
+def _reader_options(f):
+    """--start and --ignore-word: how the readers treat what a program leaves out or adds."""
+    f = click.option("--ignore-word", "ignore_words", multiple=True, metavar="LETTER",
+                     callback=_parse_ignore_words,
+                     help="G-code: drop words of this address letter, with a warning, where they "
+                          "would be refused (unknown letters; P Q L H D no code uses). Repeatable.")(f)
+    return click.option("--start", "start_z_mm", default=None, metavar="Z=MM", callback=_parse_start,
+                        help="G-code that never programs Z (XY-only), on an xy/xyz machine: run it "
+                             "at this Z [mm] (default Z=0).")(f)
+
+
+def _input_options(f):
+    """INPUT, -m/--machine, --format, --tcp, --start and --ignore-word: the same on every command
+    that reads a toolpath."""
+    f = _reader_options(f)
+    f = click.option("--tcp/--no-tcp", default=None,
+                     help="G-code input: X Y Z are the tooltip (TCP) or machine axes (default: detect "
+                          "G43.4/G43.5/G234/TRAORI/M428).")(f)
+    f = click.option("--format", "fmt", type=_INPUT_FORMATS, default=None,
+                     help="Input format (default: from the file name or contents).")(f)
+    f = _machine_option(f)
+    return click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))(f)
+
+
+def _console():
+    from rich.console import Console
+
+    # Logs and pipes get no colour (rich's own detection) and a width that keeps tables whole.
+    return Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 160)
+
+
+def _fail(exc: FeedoptError) -> None:
+    click.echo(f"feedopt: error: {exc}", err=True)
+    sys.exit(1)
+
+
+def _warn(warnings, quiet: bool) -> None:
+    if quiet:
+        return
+    for w in warnings:
+        click.echo(f"feedopt: warning: {w}", err=True)
+
+
+
+_RUN_OPTIONS = [
+    click.option("--schedule", type=click.Choice(["optimized", "constant"]), default="optimized",
+                 show_default=True, help="Optimise the feed, or run each segment at constant feed."),
+    click.option("--ignore-programmed-feed", is_flag=True, help="Do not cap the feed at the program's F/FEDRAT."),
+    click.option("--knot-spacing", "knot_spacing_mm", type=click.FloatRange(min=0, min_open=True), default=None,
+                 help="Control-point spacing of the feed spline [mm] (default: from path curvature)."),
+    click.option("--smoothing", "smoothing_mm", type=click.FloatRange(min=0, min_open=True), default=None,
+                 help="Fit a smoothing spline within about this RMS tolerance [mm] instead of interpolating."),
+    click.option("--corner-angle", "corner_angle_deg", type=click.FloatRange(min=0, max=180), default=20.0,
+                 show_default=True, help="Stop at polyline corners sharper than this [deg]."),
+    click.option("--feed-mode", type=click.Choice(["inverse-time", "tcp"]), default=None,
+                 help="5-axis: G93 inverse time (default) or G94 tooltip mm/min for TCP controls."),
+    click.option("--coordinates", type=click.Choice(["machine", "tcp"]), default=None,
+                 help="Machine axes (inverse kinematics) or tooltip X Y Z with rotary angles "
+                      "(default: machine; G-code read in TCP mode stays in TCP mode)."),
+    click.option("--feed-tolerance", type=click.FloatRange(min=0, min_open=True), default=0.02, show_default=True,
+                 help="Split a block where the feed changes by more than this fraction inside it."),
+    click.option("--chord-tolerance", "chord_tolerance_mm", type=click.FloatRange(min=0), default=0.001,
+                 show_default=True, help="Split a block where its linear move leaves the spline by more [mm]."),
+    click.option("--max-inverse-time", type=click.FloatRange(min=0, min_open=True), default=99999.9,
+                 show_default=True, help="Largest G93 F word [1/min]."),
+    click.option("--min-block-time", "min_block_time_s", type=click.FloatRange(min=0), default=0.001,
+                 show_default=True, help="Shortest block duration [s]; shorter ones are merged."),
+    click.option("--trajectory", is_flag=True, help="Also write <stem>.traj.csv at the servo period."),
+    click.option("--verify/--no-verify", default=True, show_default=True,
+                 help="Simulate the servo loops and tighten the schedule where a limit is exceeded."),
+    click.option("--end-overshoot-limit", "end_overshoot_limit_mm", type=click.FloatRange(min=0), default=None,
+                 help="Bound the overshoot past the path's end points [mm] (default: report only)."),
+    click.option("--axis-precision", type=click.IntRange(0, 9), default=None,
+                 help="Decimals of axis words (default 3 for mm, 4 for inch)."),
+    click.option("--feed-precision", type=click.IntRange(0, 9), default=None,
+                 help="Decimals of F words (default 3 for mm, 4 for inch)."),
+    click.option("--line-numbers/--no-line-numbers", default=False, show_default=True),
+    click.option("--no-header", is_flag=True, help="Omit the header comment."),
+    click.option("--no-comments", is_flag=True, help="Omit comments passed through from the input."),
+    click.option("--program-end", type=click.Choice(["input", "M30", "M2", "none"], case_sensitive=False),
+                 default="input", show_default=True,
+                 help="How the program ends: the input's own M2/M30 where it was (M30 when it has none; "
+                      "an APT FINI is M30), or M30 (Fanuc, FreeCAD's fanuc post) or M2 (LinuxCNC, "
+                      "FreeCAD's linuxcnc post) in its place, or none. The input's % tape marks are kept."),
+    click.option("--tracking-model", type=click.Choice(TRACKING_MODELS), default="response",
+                 show_default=True,
+                 help="How the optimizer predicts each axis's tracking error: the loop's own response "
+                      "to the commanded motion (response), the K1..K3 series of each G(s) at s = 0 "
+                      "(series, the thesis; maclaurin is the same), or K1..K3 fitted over the band of a "
+                      "sweep simulated through G(s) (fitted). Axes given only as tracking K1..K3 keep "
+                      "the series; the servo simulation has the last word either way."),
+    click.option("--contour-model", type=click.Choice(["series", "two-axis"]), default=None,
+                 help="Analytic contour-error model (default: the machine file's contour.model, else "
+                      "series): the K1..K3 series through the kinematic Jacobians, or Dong's two-axis "
+                      "steady-circle model R |1 - |G(j f/R)|| for xy/xyz machines (thesis chapter 3)."),
+    click.option("--stamp", is_flag=True,
+                 help="Write the run time and a UTC time stamp into the summary (otherwise the same "
+                      "inputs and options give byte-identical files)."),
+]
+
+
+def _run_options(f):
+    """The scheduling and output options shared by ``run`` and ``batch``."""
+    for opt in reversed(_RUN_OPTIONS):
+        f = opt(f)
+    return f
+
+
+def _make_run_options(fmt=None, tcp=None, *, axis_precision, feed_precision, line_numbers, no_header,
+                      no_comments, program_end="input", **kw):
+    from ..io.nc import NcOptions
+    from ..pipeline import RunOptions
+
+    return RunOptions(fmt=fmt, tcp=tcp, nc=NcOptions(axis_precision, feed_precision, line_numbers,
+                                                     not no_header, not no_comments, program_end), **kw)
+

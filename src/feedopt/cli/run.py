@@ -1,0 +1,148 @@
+"""``feedopt run`` and ``feedopt verify``: one toolpath scheduled, written and checked on the servo simulation.
+"""
+from __future__ import annotations
+
+import sys
+
+import click
+
+from ..errors import FeedoptError
+from .common import _console, _fail, _input_options, _make_run_options, _run_options, _warn
+
+
+@click.command()
+@_input_options
+@click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
+              help="Directory for <stem>.nc, <stem>.blocks.csv and <stem>.summary.json.")
+@_run_options
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
+def run(input_path, machine_path, outdir, as_json, quiet, **kw):
+    """Optimise the feed along INPUT for MACHINE and write the NC program and reports.
+
+    INPUT is a CSV of tool poses (x,y,z[,i,j,k]), APT CL data or G-code. MACHINE may
+    come from the environment variable FEEDOPT_MACHINE.
+
+    \b
+    Example:
+      feedopt run samples/ac5_blade.csv -m configs/thesis-5axis-ac.yaml -o out/
+    """
+    from ..io.reports import dumps
+    from ..pipeline import run as run_pipeline
+
+    opts = _make_run_options(**kw)
+    try:
+        summary = run_pipeline(input_path, machine_path, outdir, opts)
+    except FeedoptError as exc:
+        _fail(exc)
+    ver = summary.get("verified")
+    failed = ver is not None and not ver["ok"]
+    # a failed verification gets its own error line below instead of the summary's warning
+    _warn([w for w in summary["warnings"] if not (failed and w.startswith("the servo simulation still exceeds"))],
+          quiet)
+    if as_json:
+        click.echo(dumps(summary))
+    if not quiet:
+        _print_run_summary(summary)
+    if failed:
+        # the files are written (the summary says verified.ok: false); the exit code says so
+        from ..io.reports import exceeded_limits
+
+        what = "; ".join(exceeded_limits(ver)) or "a limit"
+        click.echo(f"feedopt: error: {input_path}: the servo simulation exceeds {what} after "
+                   f"{ver['rounds']} guarantee round(s); written anyway: {summary['outputs']['nc']} "
+                   "(summary verified.ok: false)", err=True)
+        sys.exit(1)
+
+
+def _model_label(summary: dict) -> str:
+    """Which model the optimizer planned with, in words."""
+    if summary.get("contour_model") == "two-axis":
+        return "two-axis model (steady circle)"
+    tracking = (summary.get("tracking") or {}).get("model", "response")
+    return {"response": "servo-response model", "fitted": "fitted K1..K3 series"}.get(tracking, "K1..K3 series")
+
+
+def _print_run_summary(summary: dict) -> None:
+    from ..io.reports import cycle_time_line
+
+    c = _console()
+    c.print(f"[bold]{summary['input']}[/]: {summary['length_mm']:.3f} mm, {summary['spans']} span(s), "
+            f"blocks {summary['blocks_cl']} -> {summary['blocks']}")
+    c.print(cycle_time_line(summary), markup=False)
+    pred = summary["predicted"]
+    ratios = sorted(pred["max_ratio"].items(), key=lambda kv: -kv[1])
+    binding = ", ".join(f"{k} {v:.2f}" for k, v in ratios[:4])
+    c.print(f"{_model_label(summary)} predicts contour error {pred['max_contour_position_mm'] * 1000:.2f} um"
+            + (f", {pred['max_contour_orientation_rad'] * 1000:.3f} mrad" if pred["max_contour_orientation_rad"] else "")
+            + f"; binding: {binding}")
+    ver = summary.get("verified")
+    if ver:
+        c.print(f"simulated: contour {ver['max_contour_position_mm'] * 1000:.2f} um"
+                + (f", {ver['max_contour_orientation_rad'] * 1000:.3f} mrad" if ver["max_contour_orientation_rad"] else "")
+                + f", drive ratio {ver['max_drive_ratio']:.3f}, end overshoot {ver['end_overshoot_mm'] * 1000:.1f} um, "
+                f"free time {ver.get('free_time_fraction', 0.0) * 100:.1f}%, "
+                f"{ver['rounds']} guarantee round(s): {'[green]within limits[/]' if ver['ok'] else '[red]LIMIT EXCEEDED[/]'}")
+    c.print(f"wrote {summary['outputs']['nc']}")
+
+
+@click.command()
+@click.argument("summary_path", metavar="SUMMARY", type=click.Path(dir_okay=False))
+@click.option("-m", "--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
+              help="Verify against this machine file instead of the one the schedule was made for.")
+@click.option("--end-overshoot-limit", "end_overshoot_limit_mm", type=click.FloatRange(min=0), default=None,
+              help="Also fail when the overshoot past the path's ends exceeds this [mm].")
+@click.option("--json", "as_json", is_flag=True, help="Print the verified figures as JSON on stdout.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
+def verify(summary_path, machine_path, end_overshoot_limit_mm, as_json, quiet):
+    """Simulate a written schedule through the servo loops; exit 1 if a limit is exceeded.
+
+    SUMMARY is the <stem>.summary.json that `feedopt run` wrote; the simulated figures are
+    written back into it (key "verified").
+
+    \b
+    Example:
+      feedopt verify out/ac5_blade.summary.json
+    """
+    from ..io.reports import dumps
+    from ..pipeline import verify_run
+
+    try:
+        summary = verify_run(summary_path, machine_path, end_overshoot_limit_mm)
+    except FeedoptError as exc:
+        _fail(exc)
+    ver = summary["verified"]
+    if as_json:
+        click.echo(dumps(ver))
+    if not quiet:
+        from rich.table import Table
+
+        c = _console()
+        t = Table(title=f"simulated on {ver['machine']}")
+        for col in ("figure", "value", "limit"):
+            t.add_column(col, justify="right")
+        lim = ver["limits"]
+        t.add_row("contour position", f"{ver['max_contour_position_mm'] * 1000:.3f} um",
+                  f"{lim['contour_position_mm'] * 1000:g} um")
+        t.add_row("contour orientation", f"{ver['max_contour_orientation_rad'] * 1000:.4f} mrad",
+                  "-" if lim["contour_orientation_rad"] is None else f"{lim['contour_orientation_rad'] * 1000:g} mrad")
+        t.add_row("drive ratio", f"{ver['max_drive_ratio']:.4f}", "1.01")
+        t.add_row("end overshoot", f"{ver['end_overshoot_mm'] * 1000:.2f} um",
+                  "-" if ver["end_overshoot_limit_mm"] is None else f"{ver['end_overshoot_limit_mm'] * 1000:g} um")
+        fid = ver["model_fidelity"]
+        t.add_row("model under-prediction", f"{fid['largest_underprediction_mm'] * 1000:.2f} um"
+                  + (f" at s={fid['at_s_mm']:.1f} mm" if fid["at_s_mm"] is not None else ""),
+                  f"rms {fid['rms_difference_mm'] * 1000:.2f} um")
+        c.print(t)
+        bt = Table(title="worst blocks")
+        for col in ("block", "source line", "contour [um]", "orientation [mrad]"):
+            bt.add_column(col, justify="right")
+        for b in ver["worst_blocks"][:5]:
+            bt.add_row(str(b["block"]), str(b["source_line"]), f"{b['contour_position_mm'] * 1000:.3f}",
+                       f"{b['contour_orientation_rad'] * 1000:.4f}")
+        c.print(bt)
+        c.print("[green]within limits[/]" if ver["ok"] else
+                f"[red]LIMIT EXCEEDED[/] in {len(ver['blocks_over_limit'])} block(s)")
+    if not ver["ok"]:
+        sys.exit(1)
+
