@@ -8,12 +8,32 @@ import os
 import tempfile
 from pathlib import Path
 
+_UMASK: int | None = None
+
+
+def file_mode() -> int:
+    """The mode ``open()`` would give a new file: 0o666 less the process's umask.
+
+    mkstemp creates its file 0600 and a rename keeps that mode, which would make every output
+    private (a DNC share or a CI step run as another user could not read it). The umask can only
+    be read by setting it, so it is read once, set straight back, and cached.
+    """
+    global _UMASK
+    if _UMASK is None:
+        mask = os.umask(0)
+        os.umask(mask)
+        _UMASK = mask
+    return 0o666 & ~_UMASK
+
 
 def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (same-directory temp file, fsync, rename)."""
+    """Write ``text`` to ``path`` atomically (same-directory temp file, fsync, rename), with
+    the mode a plain ``open(path, "w")`` would have given a new file."""
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
             f.flush()
