@@ -95,7 +95,7 @@ def test_verify_command(tmp_path):
     assert r.exit_code == 0, r.output
     summ = tmp_path / "planar_corners.summary.json"
     written = json.loads(summ.read_text())["verified"]
-    r = CliRunner().invoke(main, ["verify", str(summ), "--json", "-q"])
+    r = CliRunner().invoke(main, ["verify", str(summ), "--json", "-q", "--update-summary"])
     assert r.exit_code == 0, r.output
     ver = json.loads(r.stdout)
     assert ver["ok"] and ver["max_contour_position_mm"] <= 0.020

@@ -15,7 +15,6 @@ import numpy as np
 from . import __version__
 from .errors import InputError
 from .io import read_toolpath
-from .io.atomic import atomic_write_text
 from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
@@ -606,14 +605,45 @@ def _options_from(d: dict) -> RunOptions:
     return RunOptions(nc=nc, **{k: v for k, v in d.items() if k in known})
 
 
+def summary_paths(summary: dict, summary_path: str | Path) -> tuple[str, str]:
+    """The input and machine files a summary was made from, as found from any directory: the
+    absolute paths it records (``input_abs``, ``machine_abs``), else the paths as given, taken
+    from the current directory and then from the summary's own."""
+    here = Path(summary_path).parent
+    found = []
+    for key in ("input", "machine"):
+        given = Path(summary[key])
+        tries = [Path(summary[f"{key}_abs"])] if summary.get(f"{key}_abs") else []
+        tries += [given] + ([] if given.is_absolute() else [here / given])
+        hit = next((t for t in tries if t.is_file()), None)
+        if hit is None:
+            raise InputError(str(summary_path), None, f"its {key} file {tries[0]} is gone"
+                             + (f" (nor is it at {', '.join(map(str, tries[1:]))})" if tries[1:] else ""))
+        found.append(str(hit))
+    return found[0], found[1]
+
+
+def check_same_machine_layout(run_machine: Machine, other: Machine, other_path: str | Path,
+                              summary_path: str | Path) -> None:
+    """Refuse to verify a program on a machine with other kinematics or other axes: its axis
+    words would mean other motions there, so any verdict would be about another program."""
+    a, b = run_machine.kinematics.kind, other.kinematics.kind
+    if a != b or tuple(run_machine.axis_names) != tuple(other.axis_names):
+        raise InputError(str(other_path), None,
+                         f"kinematics {b} with axes {' '.join(other.axis_names)}, but the program of "
+                         f"{summary_path} was made for {a} with axes {' '.join(run_machine.axis_names)}: "
+                         "verify against a machine file of the same kinematics and axes")
+
+
 def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
                end_overshoot_limit_mm: float | None = None) -> dict:
-    """Re-create a run's schedule from its summary, simulate it and write the figures back.
+    """Re-create a run's schedule from its summary and simulate it; nothing is written.
 
     ``machine_path`` verifies against another machine file (say, a better servo model of
-    the same machine) than the one the schedule was made for. Returns the updated summary.
+    the same machine) than the one the schedule was made for; it must have the same
+    kinematics and axis names. Returns the summary with ``verified`` replaced by the new
+    figures (the caller decides where they go: feedopt verify writes its own report).
     """
-    from .io.reports import dumps
     from .verify import verify_schedules
 
     p = Path(summary_path)
@@ -623,22 +653,29 @@ def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
         raise InputError(str(p), None, "no such summary file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(str(p), None, f"not a feedopt summary: {exc}") from None
+    if not isinstance(summary, dict):
+        raise InputError(str(p), None, "not a feedopt summary: not a JSON object")
     for key in ("input", "machine"):
         if key not in summary:
             raise InputError(str(p), None, f"not a feedopt summary: no {key!r}")
+    input_path, run_machine_path = summary_paths(summary, p)
     opts = _options_from(summary.get("options"))
     stored = summary.get("content_hash")
-    if stored and content_hash(summary["input"], summary["machine"], opts) != stored:
-        raise InputError(str(p), None, f"{summary['input']} or {summary['machine']} changed since this "
+    if stored and content_hash(input_path, run_machine_path, opts) != stored:
+        raise InputError(str(p), None, f"{input_path} or {run_machine_path} changed since this "
                          "summary was written: run feedopt run again")
+    other = None
+    if machine_path:
+        other = load_machine(machine_path)
+        check_same_machine_layout(load_machine(run_machine_path), other, machine_path, p)
     # The same inputs and options give the same schedule: the one the program was written from
     # (with its guarantee rounds, if it had them).
-    res = compute(summary["input"], summary["machine"], opts)
+    res = compute(input_path, run_machine_path, opts)
     if abs(res.summary["cycle_time_s"] - summary.get("cycle_time_s", res.summary["cycle_time_s"])) > 1e-9 * max(
             1.0, res.summary["cycle_time_s"]):
         raise InputError(str(p), None, "the schedule re-created from this summary differs from the one it "
                          "describes (another feedopt version?): run feedopt run again")
-    machine = load_machine(machine_path) if machine_path else res.machine
+    machine = other if other is not None else res.machine
     limit = end_overshoot_limit_mm if end_overshoot_limit_mm is not None else opts.end_overshoot_limit_mm
     ver = verify_schedules(machine, res.schedules, limit)
     blocks = []
@@ -650,6 +687,7 @@ def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
         n += worst.size
     verified = dict(ver.summary)
     verified["machine"] = str(machine.source)
+    verified["machine_abs"] = str(Path(machine.source).resolve())
     verified["rounds"] = summary.get("verified", {}).get("rounds", 0)
     verified["blocks_over_limit"] = [
         {"block": b, "source_line": ln, "contour_position_mm": c, "contour_orientation_rad": o}
@@ -658,5 +696,4 @@ def verify_run(summary_path: str | Path, machine_path: str | Path | None = None,
         {"block": b, "source_line": ln, "contour_position_mm": c, "contour_orientation_rad": o}
         for b, ln, c, o in sorted(blocks, key=lambda r: -r[2])[:10]]
     summary["verified"] = verified
-    atomic_write_text(p, dumps(summary) + "\n")
     return summary

@@ -89,26 +89,50 @@ def _print_run_summary(summary: dict) -> None:
 @click.command()
 @click.argument("summary_path", metavar="SUMMARY", type=click.Path(dir_okay=False))
 @click.option("-m", "--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
-              help="Verify against this machine file instead of the one the schedule was made for.")
+              help="Verify against this machine file instead of the one the schedule was made for "
+                   "(same kinematics and axis names; a what-if: the run's summary is never changed).")
 @click.option("--end-overshoot-limit", "end_overshoot_limit_mm", type=click.FloatRange(min=0), default=None,
               help="Also fail when the overshoot past the path's ends exceeds this [mm].")
+@click.option("--out", "report_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the report here (default: <stem>.verify.json beside SUMMARY).")
+@click.option("--update-summary", is_flag=True,
+              help="Write the figures into SUMMARY's key \"verified\" instead of a report of their own "
+                   "(not with -m).")
 @click.option("--json", "as_json", is_flag=True, help="Print the verified figures as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def verify(summary_path, machine_path, end_overshoot_limit_mm, as_json, quiet):
+def verify(summary_path, machine_path, end_overshoot_limit_mm, report_path, update_summary, as_json, quiet):
     """Simulate a written schedule through the servo loops; exit 1 if a limit is exceeded.
 
-    SUMMARY is the <stem>.summary.json that `feedopt run` wrote; the simulated figures are
-    written back into it (key "verified").
+    SUMMARY is the <stem>.summary.json that `feedopt run` wrote. The figures go to a report
+    of their own, <stem>.verify.json (or --out); the run's files are left as they are unless
+    --update-summary. The input and machine files are found from the absolute paths the
+    summary records, so verify works from any directory.
 
     \b
     Example:
       feedopt verify out/ac5_blade.summary.json
+      feedopt verify out/ac5_blade.summary.json -m slower-servo.yaml --out what-if.json
     """
-    from ..io.reports import dumps
+    from ..io.atomic import atomic_write_text
+    from ..io.reports import dumps, verify_report, verify_report_path
     from ..pipeline import verify_run
 
+    if update_summary and machine_path:
+        raise click.UsageError("--update-summary records a verification on the run's own machine; "
+                               "with -m the figures go to a report of their own (--out)")
     try:
         summary = verify_run(summary_path, machine_path, end_overshoot_limit_mm)
+        targets = []
+        if update_summary:
+            targets.append((summary_path, dumps(summary) + "\n"))
+        if report_path or not update_summary:
+            target = report_path or verify_report_path(summary_path)
+            targets.append((target, dumps(verify_report(summary, summary_path)) + "\n"))
+        for target, text in targets:
+            try:
+                atomic_write_text(target, text)
+            except OSError as exc:
+                raise FeedoptError(f"{target}: cannot write: {exc.strerror or exc}") from None
     except FeedoptError as exc:
         _fail(exc)
     ver = summary["verified"]
@@ -143,6 +167,7 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, as_json, quiet):
         c.print(bt)
         c.print("[green]within limits[/]" if ver["ok"] else
                 f"[red]LIMIT EXCEEDED[/] in {len(ver['blocks_over_limit'])} block(s)")
+        c.print("wrote " + " and ".join(str(t) for t, _ in targets), markup=False)
     if not ver["ok"]:
         sys.exit(1)
 

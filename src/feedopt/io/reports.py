@@ -150,9 +150,40 @@ def _header_reference(summary: dict) -> str:
     return f"programmed, else tangential feed limit: {ref:.3f} s"
 
 
+def with_absolute_paths(summary: dict) -> dict:
+    """The summary with ``input_abs`` and ``machine_abs`` after ``input`` and ``machine`` (the
+    paths as given): ``feedopt verify`` then finds the files from any directory."""
+    out = {}
+    for key, value in summary.items():
+        out[key] = value
+        if key in ("input", "machine") and value is not None:
+            out[f"{key}_abs"] = str(Path(value).resolve())
+    return out
+
+
+def verify_report_path(summary_path: str | Path) -> Path:
+    """Where ``feedopt verify`` writes its report by default: ``part.summary.json`` ->
+    ``part.verify.json`` beside it."""
+    p = Path(summary_path)
+    name = p.name
+    stem = name[: -len(".summary.json")] if name.endswith(".summary.json") else p.stem
+    return p.with_name(f"{stem}.verify.json")
+
+
+def verify_report(summary: dict, summary_path: str | Path) -> dict:
+    """The report of one ``feedopt verify``: which run it checked, on which machine, the figures."""
+    p = Path(summary_path)
+    ver = summary["verified"]
+    return {"feedopt_version": __version__, "summary": str(p), "summary_abs": str(p.resolve()),
+            "input": summary.get("input"), "input_abs": summary.get("input_abs"),
+            "run_machine": summary.get("machine"), "run_machine_abs": summary.get("machine_abs"),
+            "machine": ver.get("machine"), "machine_abs": ver.get("machine_abs"),
+            "content_hash": summary.get("content_hash"), "ok": ver.get("ok"), "verified": ver}
+
+
 def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
     """Render and write the run's files; returns the summary with the output paths."""
-    summary = dict(res.summary)
+    summary = with_absolute_paths(res.summary)
     tp, machine = res.toolpath, res.machine
     header = [f"feedopt {__version__}", f"machine: {machine.source} ({machine.name})",
               f"input: {tp.source}", f"predicted cycle time: {summary['cycle_time_s']:.3f} s (feed moves; "
