@@ -127,3 +127,98 @@ def test_verify_finds_relative_inputs_from_another_directory(tmp_path, monkeypat
     r = invoke("verify", work / "vchk" / "p.summary.json")
     assert r.exit_code == 1 and r.stderr.count("\n") == 1
     assert f"{work / 'vchk' / 'p.summary.json'}: its input file {work / 'p.csv'} is gone" in r.stderr
+
+
+# -- 3: written files get 0666 & ~umask, as open() would give them --------------------------------
+
+UMASK_SCRIPT = r"""
+import os, sys
+os.umask(int(sys.argv[1], 8))
+from feedopt.cli import main
+out, src, xy = sys.argv[2:5]
+for args in (["run", src + "/p.csv", "-m", xy, "-o", out, "-q", "--no-verify", "--knot-spacing", "2"],
+             ["batch", src, "-m", xy, "-o", out + "/b", "-q", "-j", "1", "--no-verify", "--knot-spacing", "2"],
+             ["excite", "-m", xy, "-o", out + "/excite.nc", "--csv", out + "/excite.csv", "-q",
+              "--duration-s", "0.2"]):
+    try:
+        main(args)
+    except SystemExit as exc:
+        assert not exc.code, (args, exc.code)
+"""
+
+
+@pytest.mark.parametrize("umask,mode", [("022", 0o644), ("077", 0o600), ("002", 0o664)])
+def test_written_files_get_the_umask_mode(tmp_path, umask, mode):
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(SAMPLES / "planar_corners.csv", src / "p.csv")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-c", UMASK_SCRIPT, umask, str(out), str(src), str(XY)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    names = ["p.nc", "p.blocks.csv", "p.summary.json", "b/p.nc", "b/p.summary.json", "b/batch-summary.json",
+             "excite.nc", "excite.csv"]
+    for name in names:
+        assert (out / name).stat().st_mode & 0o777 == mode, name
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_the_umask_is_read_and_restored(monkeypatch):
+    from feedopt.io import atomic
+
+    monkeypatch.setattr(atomic, "_UMASK", None)
+    old = os.umask(0o027)
+    try:
+        assert atomic.file_mode() == 0o640
+        assert os.umask(0o027) == 0o027  # set straight back
+    finally:
+        os.umask(old)
+        monkeypatch.setattr(atomic, "_UMASK", None)
+
+
+# -- 5: a failed batch file loses its stale outputs --------------------------------------------
+
+def test_a_failed_batch_file_removes_its_older_outputs(tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(SAMPLES / "planar_corners.csv", src / "p.csv")
+    shutil.copy(SAMPLES / "planar_corners.csv", src / "q.csv")
+    out = tmp_path / "out"
+    assert invoke("batch", src, "-m", XY, "-o", out, "-j", "1", *FAST).exit_code == 0
+    (out / "p.verify.json").write_text("{}\n")  # a report from an earlier verify
+    good = {n: (out / n).read_bytes() for n in ("q.nc", "q.summary.json")}
+    # p.csv is now broken: its old program must not stay beside the error
+    (src / "p.csv").write_text("x,y,z\n0,0,0\n1,oops,0\n")
+    r = invoke("batch", src, "-m", XY, "-o", out, "-j", "1", "--json", *FAST)
+    assert r.exit_code == 1
+    rows = {f["file"]: f for f in json.loads(r.stdout)["files"]}
+    assert rows["p.csv"]["status"] == "error" and "p.csv:3" in rows["p.csv"]["message"]
+    assert rows["p.csv"]["stale_outputs"] == {"action": "removed", "files": [
+        "p.nc", "p.blocks.csv", "p.summary.json", "p.verify.json"]}
+    assert "removed the outputs of an earlier run: p.nc" in rows["p.csv"]["message"]
+    assert not list(out.glob("p.*"))
+    assert rows["q.csv"]["status"] == "skipped" and rows["q.csv"]["stale_outputs"] is None
+    assert {n: (out / n).read_bytes() for n in good} == good
+    # --keep-stale keeps them and says so
+    (src / "p.csv").write_text((SAMPLES / "planar_corners.csv").read_text())
+    assert invoke("batch", src, "-m", XY, "-o", out, "-j", "1", *FAST).exit_code == 0
+    (src / "p.csv").write_text("x,y,z\n0,0,0\n1,oops,0\n")
+    r = invoke("batch", src, "-m", XY, "-o", out, "-j", "1", "--json", "--keep-stale", *FAST)
+    assert r.exit_code == 1
+    row = {f["file"]: f for f in json.loads(r.stdout)["files"]}["p.csv"]
+    assert row["stale_outputs"]["action"] == "kept" and "--keep-stale" in row["message"]
+    assert (out / "p.nc").is_file() and (out / "p.summary.json").is_file()
+
+
+def test_a_crashed_batch_file_removes_its_older_outputs(tmp_path, monkeypatch):
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(SAMPLES / "planar_corners.csv", src / "crash.csv")
+    out = tmp_path / "out"
+    assert invoke("batch", src, "-m", XY, "-o", out, "-j", "1", *FAST).exit_code == 0
+    monkeypatch.setenv("FEEDOPT_TEST_CRASH_FILE", "crash.csv")
+    r = invoke("batch", src, "-m", XY, "-o", out, "-j", "1", "--json", "--force", *FAST)
+    assert r.exit_code == 1
+    row = json.loads(r.stdout)["files"][0]
+    assert row["status"] == "crashed" and row["stale_outputs"]["action"] == "removed"
+    assert not list(out.glob("crash.*"))

@@ -38,6 +38,7 @@ class Task:
     machine: str
     opts: object
     force: bool = False
+    keep_stale: bool = False
 
 
 def discover(root: str | Path, pattern: str | None = None, exclude: Iterable[Path] = ()) -> list[Path]:
@@ -77,10 +78,11 @@ def machine_for(rel: str, default: str | Path, rules: Iterable[tuple[str, str]] 
 
 
 def plan(files: list[Path], root: str | Path, outdir: str | Path, machine: str | Path, opts,
-         force: bool = False, rules: Iterable[tuple[str, str]] = ()) -> list[Task]:
+         force: bool = False, rules: Iterable[tuple[str, str]] = (), keep_stale: bool = False) -> list[Task]:
     """Tasks for the files: outputs mirror the directory tree under ``outdir``; inputs that
     share a stem in one directory (part.csv, part.ngc) get the extension in theirs; ``rules``
-    (glob, machine file) pick another machine for the files they match."""
+    (glob, machine file) pick another machine for the files they match; ``keep_stale`` keeps
+    the outputs of an earlier run beside a file that now fails."""
     root, outdir = Path(root), Path(outdir)
     rules = list(rules)
     by_dir: dict[tuple[Path, str], int] = {}
@@ -92,8 +94,45 @@ def plan(files: list[Path], root: str | Path, outdir: str | Path, machine: str |
         rel = p.relative_to(root)
         stem = p.stem if by_dir[(p.parent, p.stem)] == 1 else f"{p.stem}_{p.suffix.lstrip('.').lower()}"
         tasks.append(Task(str(p), rel.as_posix(), str(outdir / rel.parent), stem,
-                          machine_for(rel.as_posix(), machine, rules), opts, force))
+                          machine_for(rel.as_posix(), machine, rules), opts, force, keep_stale))
     return tasks
+
+
+#: what a run (and a verify) writes for a stem: a failed file must not keep older ones
+OUTPUT_SUFFIXES = (".nc", ".blocks.csv", ".summary.json", ".traj.csv", ".verify.json")
+
+
+def settle_stale(task: Task, row: dict) -> dict:
+    """A file that failed (error or crash) loses the outputs an earlier run left for it, so that
+    nobody picks up a program that no longer matches its input; with ``keep_stale`` they stay
+    and the row says so. Runs in the parent process (a crashed worker cannot clean up)."""
+    if row["status"] not in (ERROR, CRASHED):
+        return row
+    old = [p for p in (Path(task.outdir) / f"{task.stem}{suf}" for suf in OUTPUT_SUFFIXES) if p.is_file()]
+    if not old:
+        return row
+    notes = []
+    if task.keep_stale:
+        notes.append("the outputs of an earlier run are still there (--keep-stale): "
+                     + ", ".join(p.name for p in old))
+        action = "kept"
+    else:
+        gone, stuck = [], []
+        for p in old:
+            try:
+                p.unlink()
+                gone.append(p.name)
+            except FileNotFoundError:
+                pass
+            except OSError as exc:
+                stuck.append(f"{p}: {exc.strerror or exc}")
+        if gone:
+            notes.append("removed the outputs of an earlier run: " + ", ".join(gone))
+        if stuck:
+            notes.append("cannot remove the outputs of an earlier run: " + "; ".join(stuck))
+        action = "removed" if not stuck else "left"
+    message = "; ".join(([row["message"]] if row["message"] else []) + notes)
+    return dict(row, message=message, stale_outputs={"action": action, "files": [p.name for p in old]})
 
 
 def _row(task: Task, status: str, summary: dict | None = None, message: str = "",
@@ -103,7 +142,7 @@ def _row(task: Task, status: str, summary: dict | None = None, message: str = ""
            "cycle_time_reference": None,
            "max_contour_position_mm": None, "max_contour_orientation_rad": None,
            "max_drive_ratio": None, "free_time_fraction": None, "verified": None, "content_hash": None,
-           "runtime_s": runtime_s}
+           "stale_outputs": None, "runtime_s": runtime_s}
     if summary:
         ver = summary.get("verified") or {}
         row.update(outputs=summary.get("outputs"), blocks=summary.get("blocks"),
@@ -134,7 +173,9 @@ def _up_to_date(task: Task, digest: str) -> dict | None:
     if not isinstance(summary, dict) or summary.get("content_hash") != digest:
         return None
     outputs = summary.get("outputs") or {}
-    if not outputs or not all(Path(v).is_file() for v in outputs.values()):
+    # the outputs stand beside their summary (their recorded paths may be relative to wherever
+    # the batch was started)
+    if not outputs or not all((p.parent / Path(v).name).is_file() for v in outputs.values()):
         return None
     return summary
 
@@ -200,8 +241,10 @@ def run_local(tasks: list[Task], jobs: int, on_result: Callable[[dict], None],
               fail_fast: bool = False) -> list[dict]:
     """Run tasks in ``jobs`` worker processes (spawned: no state leaks between runs)."""
     rows: dict[str, dict] = {}
+    by_rel = {t.rel: t for t in tasks}
 
     def take(row):
+        row = settle_stale(by_rel[row["file"]], row)
         rows[row["file"]] = row
         on_result(row)
 
@@ -272,6 +315,7 @@ def run_dask(tasks: list[Task], address: str, on_result: Callable[[dict], None],
                 row = fut.result()
             except Exception as exc:  # KilledWorker and friends: the worker died on this file
                 row = _row(task, CRASHED, None, f"the Dask worker failed: {type(exc).__name__}: {exc}")
+            row = settle_stale(task, row)
             rows[task.rel] = row
             on_result(row)
             if fail_fast and failed(row):

@@ -28,6 +28,9 @@ from .common import (_INPUT_FORMATS, _console, _fail, _machine_option, _make_run
                    "first match wins.")
 @click.option("--fail-fast", is_flag=True, help="Stop at the first file that fails or exceeds a limit.")
 @click.option("--force", is_flag=True, help="Process files even when their outputs are up to date.")
+@click.option("--keep-stale", is_flag=True,
+              help="Keep the outputs of an earlier run beside a file that now fails (default: remove "
+                   "them, so that no program is left that no longer matches its input).")
 @click.option("--dask-scheduler", "dask_address", default=None, metavar="ADDRESS",
               help="Run the files on this Dask distributed scheduler (needs feedopt[dask]).")
 @click.option("--format", "fmt", type=_INPUT_FORMATS, default=None,
@@ -38,8 +41,8 @@ from .common import (_INPUT_FORMATS, _console, _fail, _machine_option, _make_run
 @_run_options
 @click.option("--json", "as_json", is_flag=True, help="Print the batch summary as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fast, force, dask_address, as_json,
-          quiet, **kw):
+def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fast, force, keep_stale, dask_address,
+          as_json, quiet, **kw):
     """Run every toolpath below DIR, in parallel, and write OUTDIR/batch-summary.json.
 
     Each file is processed as by `feedopt run`, on its own: a failure or a crash is
@@ -74,7 +77,7 @@ def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fa
         for mfile in [machine_path] + [m for _, m in rules]:
             if not Path(mfile).is_file():
                 raise FeedoptError(f"{mfile}: machine file not found")
-        tasks = B.plan(files, directory, outdir, machine_path, opts, force, rules)
+        tasks = B.plan(files, directory, outdir, machine_path, opts, force, rules, keep_stale)
     except FeedoptError as exc:
         _fail(exc)
     n_jobs = jobs or os.cpu_count() or 1
