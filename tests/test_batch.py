@@ -150,7 +150,7 @@ def test_machine_from_environment(tree, tmp_path):
     r = invoke("run", tree / "a.csv", "-o", out, "-q", *FAST, env={"FEEDOPT_MACHINE": XY})
     assert r.exit_code == 0 and (out / "a.nc").is_file()
     r = invoke("validate", env={"FEEDOPT_MACHINE": XY})
-    assert r.exit_code == 0 and "valid" in r.stderr
+    assert r.exit_code == 0 and "valid" in r.stdout
 
 
 def test_validate(tmp_path):

@@ -306,7 +306,7 @@ def test_writer_program_end_word_forms():
 # -- cycle-time wording (issue 12 B) -----------------------------------------------------------
 
 def _cycle_line(r):
-    return next(ln for ln in r.stderr.splitlines() if ln.startswith("cycle time"))
+    return next(ln for ln in r.stdout.splitlines() if ln.startswith("cycle time"))
 
 
 def test_cycle_time_wording_without_programmed_feed(tmp_path):
@@ -316,9 +316,9 @@ def test_cycle_time_wording_without_programmed_feed(tmp_path):
 
     src = tmp_path / "nofeed.csv"
     src.write_text("x,y,z\n" + "".join(f"{x:.3f},{5 * np.sin(x / 5):.4f},0\n" for x in np.linspace(0, 30, 61)))
-    r = invoke("run", src, "-m", XY, "-o", tmp_path / "o", "--no-verify", "--json")
+    r = invoke("run", src, "-m", XY, "-o", tmp_path / "o", "--no-verify")
     assert r.exit_code == 0, r.output
-    s = json.loads(r.stdout)
+    s = json.loads((tmp_path / "o" / "nofeed.summary.json").read_text())
     line = _cycle_line(r)
     # nothing was programmed: no "programmed", no saving or loss against it; the reference
     # named is the tangential feed limit, and its time is the path length at that limit
@@ -334,9 +334,9 @@ def test_cycle_time_wording_without_programmed_feed(tmp_path):
 
 
 def test_cycle_time_wording_with_programmed_feed(tmp_path):
-    r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", tmp_path, "--no-verify", "--json")
+    r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", tmp_path, "--no-verify")
     assert r.exit_code == 0, r.output
-    s = json.loads(r.stdout)
+    s = json.loads((tmp_path / "planar_corners.summary.json").read_text())
     assert s["cycle_time_reference"] == "programmed_feed"
     # every move of the sample is programmed at 3000 mm/min
     assert s["cycle_time_programmed_s"] == pytest.approx(s["length_mm"] / 50.0, rel=1e-3)
@@ -351,9 +351,9 @@ def test_cycle_time_wording_partly_programmed(tmp_path):
     src = tmp_path / "part.apt"
     src.write_text("GOTO/0,0,0\nGOTO/10,0,0\nGOTO/20,1,0\nFEDRAT/600,MMPM\nGOTO/30,3,0\nGOTO/40,6,0\nFINI\n")
     r = invoke("run", src, "-m", ROOT / "configs" / "thesis-2axis.yaml", "-o", tmp_path / "o", "--no-verify",
-               "--json", "--corner-angle", "60")
+               "--corner-angle", "60")
     assert r.exit_code == 0, r.output
-    s = json.loads(r.stdout)
+    s = json.loads((tmp_path / "o" / "part.summary.json").read_text())
     assert s["cycle_time_reference"] == "programmed_feed_else_tangential_limit"
     assert "at the programmed feed (the tangential feed limit where none is programmed)" in _cycle_line(r)
 
@@ -383,7 +383,7 @@ def test_run_exits_1_when_the_simulation_exceeds_a_limit(tmp_path):
     # without -q the summary is printed too, and the error line is still the last line
     r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", out, "--end-overshoot-limit", "0.001")
     assert r.exit_code == 1 and r.stderr.strip().splitlines()[-1] == line
-    assert "LIMIT EXCEEDED" in r.stderr and "still exceeds" not in r.stderr
+    assert "LIMIT EXCEEDED" in r.stdout and "still exceeds" not in r.stderr + r.stdout
     # a limit the schedule meets: exit 0
     r = invoke("run", SAMPLES / "planar_corners.csv", "-m", XY, "-o", out, "-q", "--end-overshoot-limit", "1")
     assert r.exit_code == 0, r.output

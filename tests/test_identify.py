@@ -176,7 +176,10 @@ def test_identify_writes_machine_file(tmp_path, machine, xlog):
     assert list(rep["axes"]) == ["X"] and rep["sample_period_s"] == pytest.approx(DT)
     assert x["model_K"] == pytest.approx(list(machine.axis("X").K))
     assert x["transfer_function"]["model_match"] < 0.02
-    assert "K1 [s]" in res.stderr and "±" not in res.stderr.split("K1 [s]")[0][-5:]
+    # the tables are the result without --json (stdout; --json replaces them)
+    assert "K1 [s]" not in res.stdout
+    table = invoke("identify", log, "-m", AC)
+    assert "K1 [s]" in table.stdout and "±" not in table.stdout.split("K1 [s]")[0][-5:]
     text = out.read_text()
     assert text.startswith("# Identified by feedopt") and "log.csv" in text.splitlines()[0]
     m = load_machine(out)

@@ -238,8 +238,10 @@ def _worker_env(jobs: int) -> None:
 
 
 def run_local(tasks: list[Task], jobs: int, on_result: Callable[[dict], None],
-              fail_fast: bool = False) -> list[dict]:
-    """Run tasks in ``jobs`` worker processes (spawned: no state leaks between runs)."""
+              fail_fast: bool = False, on_start: Callable[[Task], None] | None = None) -> list[dict]:
+    """Run tasks in ``jobs`` worker processes (spawned: no state leaks between runs);
+    ``on_start`` hears of each task as a worker takes it (what is in flight)."""
+    started = on_start or (lambda task: None)
     rows: dict[str, dict] = {}
     by_rel = {t.rel: t for t in tasks}
 
@@ -263,6 +265,7 @@ def run_local(tasks: list[Task], jobs: int, on_result: Callable[[dict], None],
             while queue and len(running) < width and not stop:
                 t = queue.pop(0)
                 running[ex.submit(process, t)] = t
+                started(t)
             if not running:
                 break
             done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .progress import note
 from .errors import InputError
 from .io import read_toolpath
 from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
@@ -358,7 +359,8 @@ def _line_of(tp: Toolpath, sg: Segment):
 def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunOptions) -> list[Schedule]:
     """Schedule every cutting segment on its own, from rest to rest."""
     out = []
-    for sg in segs:
+    for k, sg in enumerate(segs):
+        note(f"scheduling segment {k + 1} of {len(segs)}", k, len(segs))
         if getattr(sg, "rotary", False):
             from .rotary import schedule_rotary
 
@@ -452,10 +454,12 @@ def build_events(tp: Toolpath, machine: Machine, q_all: np.ndarray, segs: list[S
 def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions = RunOptions()) -> Result:
     """Read, fit, schedule and block a toolpath; nothing is written."""
     t0 = time.perf_counter()
+    note(f"reading {input_path}")
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp,
                        start_z_mm=opts.start_z_mm, ignore_words=opts.ignore_words)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
+    note(f"fitting splines to {len(tp)} points")
     segs = fit_segments(tp, machine, smoothing_mm=opts.smoothing_mm,
                         corner_angle_deg=opts.corner_angle_deg)
     kin = machine.kinematics
@@ -466,6 +470,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     inverse_time = five and feed_mode == "inverse-time"
     q_all = machine_axes_all(tp, machine, segs)
     scheds = schedule_all(tp, machine, segs, opts)
+    if opts.verify:
+        note(f"servo simulation and guarantee loop (up to {opts.verify_rounds} rounds)")
     verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm)
                       if opts.verify else (None, None))
     prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
@@ -473,6 +479,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
     from .rotary import plan_rotary_blocks, rotary_report
 
+    note("splitting blocks")
     blocks = [(plan_rotary_blocks if getattr(sc, "rotary", False) else plan_blocks)(
         sc, machine, tp.line[sg.points], bopts) for sc, sg in zip(scheds, segs)]
     reports = [rotary_report(sc, bl, machine) if getattr(sc, "rotary", False) else block_report(sc, bl)
@@ -568,6 +575,7 @@ def run(input_path: str | Path, machine_path: str | Path, outdir: str | Path,
     ``runtime_s`` always; the written summary has it only with ``opts.stamp``)."""
     res = compute(input_path, machine_path, opts)
     res.summary["content_hash"] = content_hash(input_path, machine_path, opts)
+    note(f"writing {outdir}")
     return write_outputs(res, Path(outdir), stem or Path(input_path).stem, opts)
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from ..errors import FeedoptError
-from .common import TRACKING_MODELS, _console, _fail, _input_options, _warn
+from .common import TRACKING_MODELS, _column, _fail, _input_options, _out, _table, _warn
 
 
 @click.command()
@@ -35,10 +35,10 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
 
         click.echo(dumps(rep))
         return
+    c = _out()
+    c.print(f"[bold]{rep['input']}[/] ({rep['format']}) on {rep['machine']} ({rep['kinematics']})")
     from rich.table import Table
 
-    c = _console()
-    c.print(f"[bold]{rep['input']}[/] ({rep['format']}) on {rep['machine']} ({rep['kinematics']})")
     t = Table(show_header=False, box=None)
     t.add_row("path length", f"{rep['length_mm']:.4f} mm")
     t.add_row("points", f"{rep['points']} ({rep['feed_points']} feed, {rep['rapids']} rapid, "
@@ -49,15 +49,18 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
     if rep["singular_lines"]:
         t.add_row("C held at singularity", ", ".join(map(str, rep["singular_lines"][:10])))
     c.print(t)
-    at = Table(title="axes")
-    for col in ("axis", "min", "max", "bandwidth [rad/s]", "K1 [s]", "K2 [s^2]", "K3 [s^3]"):
-        at.add_column(col, justify="right")
+    from rich.markup import escape
+
+    at = _table("axes")
+    _column(at, "axis\n[unit]", numeric=False)
+    for col in ("min\n[unit]", "max\n[unit]", "bandwidth\n[rad/s]", "K1\n[s]", "K2\n[s^2]", "K3\n[s^3]"):
+        _column(at, col)
     for name, a in rep["axes"].items():
         r = rep["axis_ranges"][name]
-        lo, hi = (f"{r['min_deg']:.3f} deg", f"{r['max_deg']:.3f} deg") if "min_deg" in r else \
-                 (f"{r['min_mm']:.3f} mm", f"{r['max_mm']:.3f} mm")
+        unit, lo, hi = ("deg", r["min_deg"], r["max_deg"]) if "min_deg" in r else ("mm", r["min_mm"], r["max_mm"])
         bw = "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}"
-        at.add_row(name, lo, hi, bw, f"{a['K1']:.4g}", f"{a['K2']:.4g}", f"{a['K3']:.4g}")
+        at.add_row(escape(f"{name} [{unit}]"), f"{lo:.3f}", f"{hi:.3f}", bw, f"{a['K1']:.4g}", f"{a['K2']:.4g}",
+                   f"{a['K3']:.4g}")
     c.print(at)
 
 
@@ -99,13 +102,13 @@ def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, t
     res.pop("_runs")
     if as_json:
         click.echo(dumps(res))
-    if not quiet:
-        from rich.table import Table
-
-        t = Table(title=f"{res['input']} on {res['machine']} (simulated)")
-        for col in ("case", "feed [mm/s]", "cycle [s]", "time [pu]", "contour [um]", "error [pu]",
-                    "orientation [mrad]", "drive ratio", "free time", "within limits"):
-            t.add_column(col, justify="right")
+    elif not quiet:
+        t = _table(f"{res['input']} on {res['machine']} (simulated)")
+        _column(t, "case", numeric=False)
+        for col in ("feed\n[mm/s]", "cycle\n[s]", "time\n[pu]", "contour\n[um]", "error\n[pu]",
+                    "orient.\n[mrad]", "drive\n[-]", "free\n[%]"):
+            _column(t, col)
+        _column(t, "within\nlimits", numeric=False)
         for c in res["cases"]:
             if "cycle_time_s" not in c:
                 t.add_row(c["case"], "-", "-", "-", "-", "-", "-", "-", "-", "no feed found")
@@ -115,8 +118,12 @@ def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, t
                       f"{c['cycle_time_s']:.3f}", f"{c['time_per_unit']:.2f}",
                       f"{c['max_contour_position_mm'] * 1000:.2f}", f"{c['error_per_unit']:.2f}",
                       f"{c['max_contour_orientation_rad'] * 1000:.3f}", f"{c['max_drive_ratio']:.3f}",
-                      f"{c['free_time_fraction'] * 100:.1f}%", verdict)
-        _console().print(t)
+                      f"{c['free_time_fraction'] * 100:.1f}", verdict)
+        out = _out()
+        out.print(t)
+        out.print("within limits: yes = every simulated limit (contour, orientation, the drives' "
+                  "velocity, acceleration and jerk within 1%); contour only = the contour limits "
+                  "hold but a drive limit does not", markup=False)
         if png:
-            _console().print(f"wrote {png}" if plotted else "no plot: install feedopt\\[plot] (matplotlib)")
+            _out().print(f"wrote {png}" if plotted else "no plot: install feedopt\\[plot] (matplotlib)")
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import click
 
 from ..errors import FeedoptError
-from .common import (_INPUT_FORMATS, _console, _fail, _machine_option, _make_run_options, _reader_options,
-                     _run_options)
+from .common import (_INPUT_FORMATS, _column, _console, _fail, _machine_option, _make_run_options, _out,
+                     _reader_options, _run_options, _stderr_is_terminal, _table, ellipsize_middle)
 
 
 @click.command()
@@ -82,7 +82,7 @@ def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fa
         _fail(exc)
     n_jobs = jobs or os.cpu_count() or 1
     console = _console()
-    show_bar = not quiet and sys.stderr.isatty()
+    show_bar = not quiet and _stderr_is_terminal()
 
     def status_line(row):
         figures = ""
@@ -92,18 +92,35 @@ def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fa
         return f"{row['status']:>7} {row['file']}{figures}{msg}"
 
     progress = None
+    in_flight: list[str] = []
     if show_bar:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        progress = Progress(TextColumn("batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                            console=console, transient=True)
-        bar = progress.add_task("files", total=len(tasks))
+        progress = Progress(TextColumn("batch"), BarColumn(bar_width=20), MofNCompleteColumn(),
+                            TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
+                            transient=True)
+        bar = progress.add_task("", total=len(tasks))
         progress.start()
+
+    def flight_text() -> str:
+        # the files the workers are on now, cut to the terminal's width
+        room = max(10, console.width - 45)
+        text = "running " + ", ".join(in_flight) if in_flight else ""
+        return text if len(text) <= room else text[: room - 1] + "…"
+
+    def on_start(task):
+        if progress is not None:
+            in_flight.append(task.rel)
+            progress.update(bar, description=flight_text())
+            progress.refresh()
 
     def on_result(row):
         if progress is not None:
-            progress.advance(bar)
+            if row["file"] in in_flight:
+                in_flight.remove(row["file"])
+            progress.update(bar, advance=1, description=flight_text())
             progress.console.print(status_line(row), markup=False, highlight=False)
+            progress.refresh()
         elif not quiet:
             click.echo(status_line(row), err=True)
 
@@ -111,7 +128,7 @@ def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fa
         if dask_address:
             rows = B.run_dask(tasks, dask_address, on_result, fail_fast)
         else:
-            rows = B.run_local(tasks, n_jobs, on_result, fail_fast)
+            rows = B.run_local(tasks, n_jobs, on_result, fail_fast, on_start=on_start)
     except FeedoptError as exc:
         _fail(exc)
     finally:
@@ -128,38 +145,59 @@ def batch(directory, machine_path, outdir, jobs, pattern, machine_rules, fail_fa
         _fail(FeedoptError(f"cannot write {Path(outdir) / B.SUMMARY_NAME}: {exc.strerror or exc}"))
     if as_json:
         click.echo(dumps({**summary, "jobs": n_jobs, "runtime_s": runtime}))
-    if not quiet:
+    elif not quiet:
         _print_batch_table(summary, runtime, n_jobs)
     if not summary["ok"]:
         sys.exit(1)
 
 
 def _print_batch_table(summary: dict, runtime_s: float, jobs: int) -> None:
-    from rich.table import Table
-
     def num(v, fmt):
         return "-" if v is None else format(v, fmt)
 
-    table = Table(title=f"feedopt batch: {summary['totals']['files']} file(s), {jobs} job(s), {runtime_s:.1f} s")
-    for col, just in (("file", "left"), ("blocks", "right"), ("cycle time s", "right"), ("saving", "right"),
-                      ("contour um", "right"), ("orient mrad", "right"), ("drive", "right"), ("free", "right"),
-                      ("status", "left")):
-        table.add_column(col, justify=just)
+    cells = []
     for r in summary["files"]:
         times = ("-" if r["cycle_time_s"] is None
                  else f"{r['cycle_time_programmed_s']:.3f} -> {r['cycle_time_s']:.3f}")
         # no saving against the tangential feed limit where nothing was programmed
         saving = ("-" if r["saving"] is None or r.get("cycle_time_reference") == "tangential_limit"
-                  else f"{r['saving'] * 100:.1f}%")
+                  else f"{r['saving'] * 100:.1f}")
         cpos = None if r["max_contour_position_mm"] is None else r["max_contour_position_mm"] * 1000
         cori = None if r["max_contour_orientation_rad"] is None else r["max_contour_orientation_rad"] * 1000
-        status = r["status"] + (f": {r['message']}" if r["status"] not in ("ok", "skipped") and r["message"] else "")
-        table.add_row(r["file"], num(r["blocks"], "d"), times, saving, num(cpos, ".2f"), num(cori, ".3f"),
+        status = r["status"]
+        cells.append([r["file"], num(r["blocks"], "d"), times, saving, num(cpos, ".2f"), num(cori, ".3f"),
                       num(r["max_drive_ratio"], ".3f"),
-                      "-" if r.get("free_time_fraction") is None else f"{r['free_time_fraction'] * 100:.1f}%",
-                      status)
-    _console().print(table)
+                      "-" if r.get("free_time_fraction") is None else f"{r['free_time_fraction'] * 100:.1f}",
+                      status])
+    headers = ("file", "blocks", "cycle time\n[s]", "saving\n[%]", "contour\n[um]", "orient.\n[mrad]",
+               "drive\n[-]", "free\n[%]", "status")
+    out = _out()
+    # Numbers keep their width (headers are two lines: name, unit); the status wraps; the file
+    # names get what is left, cut in the middle where they must be; where two spaces between
+    # columns leave a name too little room, one space does.
+    numeric = [max([len(c[k]) for c in cells] + [max(map(len, headers[k].split("\n")))]) for k in range(1, 8)]
+    status_min = max([len(c[8]) for c in cells] + [6])
+    longest = max(len(c[0]) for c in cells)
+    room2 = out.width - sum(numeric) - status_min - 2 * 8
+    gap = 2 if room2 >= min(longest, 16) else 1
+    room = out.width - sum(numeric) - status_min - gap * 8
+    names = ellipsize_middle([c[0] for c in cells], max(room, 8))
+    table = _table(f"feedopt batch: {summary['totals']['files']} file(s), {jobs} job(s), {runtime_s:.1f} s",
+                   gap=gap)
+    file_width = max(map(len, names))
+    _column(table, "file", numeric=False, no_wrap=True, min_width=file_width)
+    for k in range(1, 8):
+        _column(table, headers[k], min_width=numeric[k - 1])
+    _column(table, "status", numeric=False,
+            min_width=max(status_min, out.width - sum(numeric) - gap * 8 - file_width))
+    for name, c in zip(names, cells):
+        table.add_row(name, *c[1:])
+    out.print(table)
+    # what went wrong, one paragraph per file under the table (it would not fit in a cell)
+    for r in summary["files"]:
+        if r["status"] not in ("ok", "skipped") and r["message"]:
+            out.print(f"{r['file']}: {r['status']}: {r['message']}", markup=False)
     t = summary["totals"]
-    _console().print(f"{t['ok']} ok, {t['skipped']} skipped, {t['limit']} over a limit, {t['error']} failed, "
-                     f"{t['crashed']} crashed, {t['not run']} not run; wrote {summary['outdir']}/batch-summary.json")
-
+    out.print(f"{t['ok']} ok, {t['skipped']} skipped, {t['limit']} over a limit, {t['error']} failed, "
+              f"{t['crashed']} crashed, {t['not run']} not run; wrote {summary['outdir']}/batch-summary.json",
+              markup=False)

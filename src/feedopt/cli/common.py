@@ -4,6 +4,7 @@ Errors a user can fix print one line and exit 1; usage errors exit 2 (click's co
 """
 from __future__ import annotations
 
+import os
 import sys
 
 import click
@@ -69,11 +70,31 @@ def _input_options(f):
     return click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))(f)
 
 
+def _width(stream) -> int | None:
+    """Table width: $COLUMNS when set, the terminal's own on a terminal, else 160 (logs and pipes
+    get tables whole)."""
+    cols = os.environ.get("COLUMNS", "").strip()
+    if cols.isdigit() and int(cols) > 0:
+        return int(cols)
+    try:
+        tty = stream.isatty()
+    except (AttributeError, ValueError):
+        tty = False
+    return None if tty else 160
+
+
 def _console():
+    """stderr: progress, warnings and errors (colour only on a terminal, rich's own detection)."""
     from rich.console import Console
 
-    # Logs and pipes get no colour (rich's own detection) and a width that keeps tables whole.
-    return Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 160)
+    return Console(stderr=True, highlight=False, width=_width(sys.stderr))
+
+
+def _out():
+    """stdout: the command's result (tables, the run summary); with --json the JSON instead."""
+    from rich.console import Console
+
+    return Console(file=sys.stdout, highlight=False, width=_width(sys.stdout))
 
 
 def _fail(exc: FeedoptError) -> None:
@@ -161,3 +182,87 @@ def _make_run_options(fmt=None, tcp=None, *, axis_precision, feed_precision, lin
     return RunOptions(fmt=fmt, tcp=tcp, nc=NcOptions(axis_precision, feed_precision, line_numbers,
                                                      not no_header, not no_comments, program_end), **kw)
 
+
+
+def _stderr_is_terminal() -> bool:
+    """Progress displays only on a terminal (a log or a CI capture gets none)."""
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+class _StageProgress:
+    """The current stage of a long command on stderr (rich, transient), only on a terminal and
+    not with -q; otherwise every method does nothing."""
+
+    def __init__(self, quiet: bool, label: str):
+        self.progress = None
+        if quiet or not _stderr_is_terminal():
+            return
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(SpinnerColumn(), TextColumn(label), TextColumn("{task.description}"),
+                                 BarColumn(bar_width=20), TimeElapsedColumn(), console=_console(),
+                                 transient=True)
+        self.task = self.progress.add_task("starting", total=None)
+
+    def stage(self, stage: str, done: int | None = None, total: int | None = None) -> None:
+        if self.progress is None:
+            return
+        self.progress.update(self.task, description=stage, completed=done or 0, total=total)
+        self.progress.refresh()
+
+    def __enter__(self):
+        if self.progress is None:
+            return self
+        from ..progress import listening
+
+        self._listen = listening(self.stage)
+        self._listen.__enter__()
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc):
+        if self.progress is not None:
+            self.progress.stop()
+            self._listen.__exit__(*exc)
+        return False
+
+
+def _table(title: str | None = None, gap: int = 2, **kw):
+    """A compact rich table (no vertical rules, ``gap`` spaces between columns) so that result
+    tables fit 80 columns."""
+    from rich import box
+    from rich.table import Table
+
+    pad = dict(padding=(0, 1), collapse_padding=True) if gap == 2 else dict(padding=0)
+    return Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False, show_edge=False, **pad, **kw)
+
+
+def _column(table, header: str, numeric: bool = True, **kw) -> None:
+    """A column whose header is shown as written (units in brackets are not rich markup);
+    numbers never wrap, text folds."""
+    from rich.markup import escape
+
+    if numeric:
+        table.add_column(escape(header), justify="right", no_wrap=True, **kw)
+    else:
+        table.add_column(escape(header), justify="left", overflow="fold", **kw)
+
+
+def ellipsize_middle(names: list[str], width: int) -> list[str]:
+    """Names longer than ``width`` cut in the middle ("ac5_bl…de.csv"), keeping both ends;
+    the split point moves until no two different names look alike after cutting (names that
+    cannot be told apart within ``width`` stay whole)."""
+    if width < 3 or all(len(n) <= width for n in names):
+        return list(names)
+    keep = width - 1
+    # prefer a balanced cut, then ones that keep more of the end (the extension and a counter)
+    for head in sorted(range(keep + 1), key=lambda h: (abs(h - keep // 2), -h)):
+        tail = keep - head
+        cut = [n if len(n) <= width else n[:head] + "…" + (n[len(n) - tail:] if tail else "") for n in names]
+        seen: dict[str, str] = {}
+        if all(seen.setdefault(c, n) == n for c, n in zip(cut, names)):
+            return cut
+    return list(names)

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from ..errors import FeedoptError
-from .common import _console, _fail, _machine_option, _warn
+from .common import _column, _fail, _machine_option, _out, _table, _warn
 
 
 @click.command()
@@ -51,22 +51,33 @@ def validate(machine_file, as_json, quiet):
             "valid": True}
     if as_json:
         click.echo(dumps(info))
-    if quiet:
+    if quiet or as_json:
         return
-    from rich.table import Table
-
-    c = _console()
+    c = _out()
     c.print(f"{machine_file}: valid. {m.name}, {m.kinematics.kind}, servo period "
             f"{m.servo_period_s * 1000:g} ms; contour limits {m.contour_position_mm * 1000:g} um"
             + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else "")
             + f" ({m.contour_model} model)")
-    t = Table()
-    for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model"):
-        t.add_column(col, justify="left" if col in ("axis", "model") else "right")
+    from rich.markup import escape
+
+    # two tables, so that each fits 80 columns: the drive limits, and the servo model
+    t = _table("drive limits (rotary axes in rad)")
+    _column(t, "axis\n[unit]", numeric=False)
+    for col in ("vmax\n[unit/s]", "amax\n[unit/s^2]", "jmax\n[unit/s^3]"):
+        _column(t, col)
+    _column(t, "travel\n[mm, deg]", numeric=False)
     for a in axes:
-        t.add_row(f"{a['name']} [{a['unit']}]", f"{a['vmax']:g}", f"{a['amax']:g}", f"{a['jmax']:g}",
-                  f"{a['K1']:.4e}", f"{a['K2']:.4e}", f"{a['K3']:.4e}",
-                  "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}", a["model"])
+        travel = "-" if a["travel"] is None else f"{a['travel'][0]:g} .. {a['travel'][1]:g}"
+        t.add_row(escape(f"{a['name']} [{a['unit']}]"), f"{a['vmax']:g}", f"{a['amax']:g}", f"{a['jmax']:g}", travel)
+    c.print(t)
+    t = _table("servo model: tracking series K1..K3 and closed-loop bandwidth")
+    _column(t, "axis", numeric=False)
+    _column(t, "model", numeric=False)
+    for col in ("K1\n[s]", "K2\n[s^2]", "K3\n[s^3]", "bandwidth\n[rad/s]"):
+        _column(t, col)
+    for a in axes:
+        t.add_row(a["name"], a["model"], f"{a['K1']:.4g}", f"{a['K2']:.4g}", f"{a['K3']:.4g}",
+                  "-" if a["bandwidth_rad_s"] is None else f"{a['bandwidth_rad_s']:.2f}")
     c.print(t)
 
 
@@ -154,11 +165,11 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
     _warn(rep["warnings"], quiet)
     if as_json:
         click.echo(dumps(rep))
-    if quiet:
+    if quiet or as_json:
         return
     from rich.table import Table
 
-    c = _console()
+    c = _out()
     c.print(f"[bold]{log_path}[/]: {rep['samples']} samples at {rep['sample_period_s'] * 1000:.4g} ms, "
             f"machine {machine.name}")
     t = Table(title="tracking series e = K1 r' + K2 r'' + K3 r''': identified, its 95% "
@@ -291,7 +302,7 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
     _warn(rep["warnings"], quiet)
     if as_json:
         click.echo(dumps(rep))
-    if quiet:
+    if quiet or as_json:
         return
     from rich.table import Table
 
@@ -304,7 +315,7 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
         t.add_row(s["axis"], f"{s['t_start_s']:.2f}-{s['t_end_s']:.2f}", f"{s['f_min_hz']:.3g}-{s['f_max_hz']:.3g}",
                   f"{s['amplitude']:.4g} {s['unit']}", f"{pr['velocity']:.0%}", f"{pr['acceleration']:.0%}",
                   f"{pr['jerk']:.0%}")
-    c = _console()
+    c = _out()
     c.print(t)
     c.print(f"wrote {output}" + (f" and {csv_path}" if csv_path else "")
             + "; check the start position and travel before running it")

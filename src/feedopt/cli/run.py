@@ -7,7 +7,8 @@ import sys
 import click
 
 from ..errors import FeedoptError
-from .common import _console, _fail, _input_options, _make_run_options, _run_options, _warn
+from .common import (_column, _fail, _input_options, _make_run_options, _out, _run_options, _StageProgress, _table,
+                     _warn)
 
 
 @click.command()
@@ -32,7 +33,8 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
 
     opts = _make_run_options(**kw)
     try:
-        summary = run_pipeline(input_path, machine_path, outdir, opts)
+        with _StageProgress(quiet, "run"):
+            summary = run_pipeline(input_path, machine_path, outdir, opts)
     except FeedoptError as exc:
         _fail(exc)
     ver = summary.get("verified")
@@ -42,7 +44,7 @@ def run(input_path, machine_path, outdir, as_json, quiet, **kw):
           quiet)
     if as_json:
         click.echo(dumps(summary))
-    if not quiet:
+    elif not quiet:
         _print_run_summary(summary)
     if failed:
         # the files are written (the summary says verified.ok: false); the exit code says so
@@ -63,11 +65,22 @@ def _model_label(summary: dict) -> str:
     return {"response": "servo-response model", "fitted": "fitted K1..K3 series"}.get(tracking, "K1..K3 series")
 
 
+def _overshoot_limit(ver: dict) -> str:
+    """The end overshoot's limit in words: it is bounded only when asked, so "within limits"
+    beside it must not read as if it were."""
+    lim = ver.get("end_overshoot_limit_mm")
+    if lim is None:
+        return "(not limited: --end-overshoot-limit)"
+    return f"(limit {lim * 1000:g} um)"
+
+
 def _print_run_summary(summary: dict) -> None:
+    from rich.markup import escape
+
     from ..io.reports import cycle_time_line
 
-    c = _console()
-    c.print(f"[bold]{summary['input']}[/]: {summary['length_mm']:.3f} mm, {summary['spans']} span(s), "
+    c = _out()
+    c.print(f"[bold]{escape(summary['input'])}[/]: {summary['length_mm']:.3f} mm, {summary['spans']} span(s), "
             f"blocks {summary['blocks_cl']} -> {summary['blocks']}")
     c.print(cycle_time_line(summary), markup=False)
     pred = summary["predicted"]
@@ -80,7 +93,8 @@ def _print_run_summary(summary: dict) -> None:
     if ver:
         c.print(f"simulated: contour {ver['max_contour_position_mm'] * 1000:.2f} um"
                 + (f", {ver['max_contour_orientation_rad'] * 1000:.3f} mrad" if ver["max_contour_orientation_rad"] else "")
-                + f", drive ratio {ver['max_drive_ratio']:.3f}, end overshoot {ver['end_overshoot_mm'] * 1000:.1f} um, "
+                + f", drive ratio {ver['max_drive_ratio']:.3f}, end overshoot {ver['end_overshoot_mm'] * 1000:.1f} um "
+                + _overshoot_limit(ver) + ", "
                 f"free time {ver.get('free_time_fraction', 0.0) * 100:.1f}%, "
                 f"{ver['rounds']} guarantee round(s): {'[green]within limits[/]' if ver['ok'] else '[red]LIMIT EXCEEDED[/]'}")
     c.print(f"wrote {summary['outputs']['nc']}")
@@ -121,7 +135,8 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, report_path, upda
         raise click.UsageError("--update-summary records a verification on the run's own machine; "
                                "with -m the figures go to a report of their own (--out)")
     try:
-        summary = verify_run(summary_path, machine_path, end_overshoot_limit_mm)
+        with _StageProgress(quiet, "verify"):
+            summary = verify_run(summary_path, machine_path, end_overshoot_limit_mm)
         targets = []
         if update_summary:
             targets.append((summary_path, dumps(summary) + "\n"))
@@ -138,10 +153,10 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, report_path, upda
     ver = summary["verified"]
     if as_json:
         click.echo(dumps(ver))
-    if not quiet:
+    elif not quiet:
         from rich.table import Table
 
-        c = _console()
+        c = _out()
         t = Table(title=f"simulated on {ver['machine']}")
         for col in ("figure", "value", "limit"):
             t.add_column(col, justify="right")
@@ -152,15 +167,16 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, report_path, upda
                   "-" if lim["contour_orientation_rad"] is None else f"{lim['contour_orientation_rad'] * 1000:g} mrad")
         t.add_row("drive ratio", f"{ver['max_drive_ratio']:.4f}", "1.01")
         t.add_row("end overshoot", f"{ver['end_overshoot_mm'] * 1000:.2f} um",
-                  "-" if ver["end_overshoot_limit_mm"] is None else f"{ver['end_overshoot_limit_mm'] * 1000:g} um")
+                  "not limited" if ver["end_overshoot_limit_mm"] is None
+                  else f"{ver['end_overshoot_limit_mm'] * 1000:g} um")
         fid = ver["model_fidelity"]
         t.add_row("model under-prediction", f"{fid['largest_underprediction_mm'] * 1000:.2f} um"
                   + (f" at s={fid['at_s_mm']:.1f} mm" if fid["at_s_mm"] is not None else ""),
                   f"rms {fid['rms_difference_mm'] * 1000:.2f} um")
         c.print(t)
-        bt = Table(title="worst blocks")
+        bt = _table("worst blocks")
         for col in ("block", "source line", "contour [um]", "orientation [mrad]"):
-            bt.add_column(col, justify="right")
+            _column(bt, col)
         for b in ver["worst_blocks"][:5]:
             bt.add_row(str(b["block"]), str(b["source_line"]), f"{b['contour_position_mm'] * 1000:.3f}",
                        f"{b['contour_orientation_rad'] * 1000:.4f}")
