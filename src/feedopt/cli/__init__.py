@@ -3,6 +3,8 @@ command group; heavy modules are imported inside the commands so that ``--help``
 """
 from __future__ import annotations
 
+import sys
+
 import click
 
 from .. import __version__
@@ -15,7 +17,20 @@ from .run import run, verify
 __all__ = ["main", "TRACKING_MODELS"]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """The feedopt group: Ctrl-C exits 130 (128 + SIGINT, what shells and CI expect), not
+    click's 1, which is the code for a mistake in an input file."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            # every file is written through a temporary file and a rename: none is left half-written
+            click.echo("feedopt: interrupted", err=True)
+            sys.exit(130)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="feedopt")
 def main() -> None:
     """Feed-rate optimising post-processor for 5-axis toolpaths.
