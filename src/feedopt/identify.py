@@ -755,6 +755,20 @@ def excitation(machine, axes=None, duration_s: float = 10.0, f_min_hz: float | N
                       int(axis_precision), tuple(warnings))
 
 
+def _blocks_phrase(periods: np.ndarray, block_period_s: float) -> str:
+    """How many G93 blocks and how long: most last one period, and a sample whose words repeat
+    the previous ones makes its block longer (a multiple of the period)."""
+    n = int(periods.size)
+    ms = block_period_s * 1000
+    longer = int(np.sum(periods > 1))
+    if not longer:
+        return f"{n} G93 blocks of {ms:g} ms"
+    lo, hi = ms * int(periods[periods > 1].min()), ms * int(periods.max())
+    span = f"{lo:g} ms" if lo == hi else f"{lo:g} to {hi:g} ms"
+    return (f"{n} G93 blocks of {ms:g} ms or a multiple of it ({longer} of them {span}, where the rounded "
+            "words of a sample repeat the previous ones)")
+
+
 def excitation_program(exc: Excitation, machine, source: str = "") -> str:
     """The G-code of an excitation: G21 G90, a rapid to the start, then G93 G1 blocks.
 
@@ -768,10 +782,16 @@ def excitation_program(exc: Excitation, machine, source: str = "") -> str:
     rot = tuple(a for a, r in zip(names, exc.rotary) if r)
     unit = {a: ("deg" if r else "mm") for a, r in zip(names, exc.rotary)}
     swept = [s.axis for s in exc.sweeps]
+    # a sample whose rounded words all equal the previous ones is no block of its own: its time
+    # goes to the next block that moves (zero-length G93 blocks take no time on some controls)
+    scale = np.where(np.array(exc.rotary), 180.0 / math.pi, 1.0)
+    words = np.round(exc.q * scale, exc.axis_precision)
+    ends = np.flatnonzero(np.any(words[1:] != words[:-1], axis=1)) + 1
+    periods = np.diff(np.r_[0, ends])
     header = [f"feedopt {__version__} excitation program for {machine.name}"
               + (f" ({source})" if source else ""),
               "one band-limited sweep per axis in turn (logarithmic chirp, smooth start and stop), the "
-              f"other axes held; {exc.t_s.size - 1} G93 blocks of {exc.block_period_s * 1000:g} ms, "
+              f"other axes held; {_blocks_phrase(periods, exc.block_period_s)}, "
               "within the machine file's velocity, acceleration and jerk limits",
               "CHECK BEFORE RUNNING: the start position (first block, a rapid) and that every axis has "
               "the travel listed below; no tool in the cut, spindle off",
@@ -787,12 +807,6 @@ def excitation_program(exc: Excitation, machine, source: str = "") -> str:
         lo, hi = f(exc.q[s.first: s.last + 1, j].min()), f(exc.q[s.first: s.last + 1, j].max())
         header.append(f"{s.axis}: t = {s.t_start_s:.3f} to {s.t_end_s:.3f} s, {s.f_min_hz:.3g} to "
                       f"{s.f_max_hz:.3g} Hz, travel {lo:.4f} to {hi:.4f} {unit[s.axis]}")
-    # a sample whose rounded words all equal the previous ones is no block of its own: its time
-    # goes to the next block that moves (zero-length G93 blocks take no time on some controls)
-    scale = np.where(np.array(exc.rotary), 180.0 / math.pi, 1.0)
-    words = np.round(exc.q * scale, exc.axis_precision)
-    ends = np.flatnonzero(np.any(words[1:] != words[:-1], axis=1)) + 1
-    periods = np.diff(np.r_[0, ends])
     events = [Event("rapid", values={a: float(exc.q[0, k]) for k, a in enumerate(names)})]
     starts = {}
     for s in exc.sweeps:

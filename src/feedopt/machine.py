@@ -180,7 +180,8 @@ class _Ctx:
                 self.fail(node, k, f"unknown key {where + '.' if where else ''}{shown}{extra}")
         for k in required:
             if k not in node:
-                self.fail(node, None, f"{where}: missing {k!r}")
+                # the document itself has no key path to name
+                self.fail(node, None, f"{where}: missing {k!r}" if where else f"missing top-level key {k!r}")
         return node
 
     def number(self, node, key, where, positive=True, allow_zero=False):
