@@ -222,3 +222,250 @@ def test_a_crashed_batch_file_removes_its_older_outputs(tmp_path, monkeypatch):
     row = json.loads(r.stdout)["files"][0]
     assert row["status"] == "crashed" and row["stale_outputs"]["action"] == "removed"
     assert not list(out.glob("crash.*"))
+
+
+# -- 6: stdout carries the result, stderr progress, warnings and errors --------------------------
+
+def only_diagnostics(stderr):
+    """Every stderr line is a warning or an error line (no result, nothing progress-like)."""
+    assert "\x1b[" not in stderr and "\r" not in stderr
+    return all(ln.startswith(("feedopt: warning: ", "feedopt: error: ")) for ln in stderr.splitlines())
+
+
+def test_each_command_prints_its_result_on_stdout(planar_run, tmp_path):
+    r = invoke("validate", XY)
+    assert r.exit_code == 0 and "valid" in r.stdout and r.stderr == ""
+    assert json.loads(invoke("validate", XY, "--json").stdout)["valid"] is True
+    r = invoke("inspect", SAMPLES / "planar_corners.ngc", "-m", XY)
+    assert r.exit_code == 0 and "path length" in r.stdout and only_diagnostics(r.stderr)
+    out = tmp_path / "o"
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", out, *FAST)
+    assert r.exit_code == 0 and only_diagnostics(r.stderr)
+    assert "cycle time" in r.stdout and f"wrote {out / 'p.nc'}" in r.stdout
+    # --json: the JSON and nothing else on stdout, so that it pipes into jq
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", out, "--json", *FAST)
+    assert json.loads(r.stdout)["outputs"]["nc"] == str(out / "p.nc") and only_diagnostics(r.stderr)
+    r = invoke("verify", out / "p.summary.json", "--out", tmp_path / "v.json")
+    assert "worst blocks" in r.stdout and f"wrote {tmp_path / 'v.json'}" in r.stdout and only_diagnostics(r.stderr)
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(planar_run / "p.csv", src / "p.csv")
+    r = invoke("batch", src, "-m", XY, "-o", tmp_path / "b", "-j", "1", *FAST)
+    assert r.exit_code == 0
+    assert "feedopt batch: 1 file(s)" in r.stdout and "wrote" in r.stdout.splitlines()[-1] + r.stdout
+    # the per-file line is a log line on stderr; the table is the result
+    assert r.stderr.splitlines() == [ln for ln in r.stderr.splitlines() if ln.strip().startswith(("ok ", "feedopt:"))]
+    assert "p.csv" in r.stderr and "\x1b[" not in r.stderr + r.stdout
+    r = invoke("batch", src, "-m", XY, "-o", tmp_path / "b", "-j", "1", "--json", *FAST)
+    assert json.loads(r.stdout)["totals"]["skipped"] == 1
+    # -q: nothing at all on stdout without --json
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", out, "-q", *FAST)
+    assert r.exit_code == 0 and r.stdout == ""
+    # an error: one line on stderr, nothing on stdout
+    r = invoke("validate", tmp_path / "none.yaml")
+    assert r.exit_code == 1 and r.stdout == "" and len(r.stderr.splitlines()) == 1
+
+
+# -- 7: progress on a terminal only; batch names the files in flight; tables fit 80 columns ----
+
+def fake_terminal(monkeypatch, *modules):
+    """stderr as a terminal for rich (colour and live display), without a real tty."""
+    from rich.console import Console
+
+    def console():
+        return Console(stderr=True, force_terminal=True, width=100)
+
+    for mod in modules:
+        monkeypatch.setattr(mod, "_stderr_is_terminal", lambda: True, raising=False)
+        monkeypatch.setattr(mod, "_console", console, raising=False)
+
+
+def test_run_shows_its_stages_on_a_terminal_only(planar_run, tmp_path, monkeypatch):
+    from feedopt.cli import common
+
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", tmp_path / "o", "--knot-spacing", "2")
+    assert r.exit_code == 0
+    assert "scheduling" not in r.stderr and only_diagnostics(r.stderr)
+    fake_terminal(monkeypatch, common)
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", tmp_path / "o", "--knot-spacing", "2")
+    assert r.exit_code == 0
+    for stage in ("reading", "fitting splines", "scheduling segment 1 of 1", "servo simulation and guarantee loop",
+                  "splitting blocks", "writing"):
+        assert stage in r.stderr, stage
+    assert "cycle time" in r.stdout and "scheduling" not in r.stdout  # the result stays on stdout
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", tmp_path / "o", "-q", *FAST)
+    assert "scheduling" not in r.stderr and r.stdout == ""
+
+
+def test_the_library_hears_the_stages_in_order(planar_run, tmp_path):
+    from feedopt.pipeline import RunOptions, run
+    from feedopt.progress import listening, note
+
+    heard = []
+    note("nobody listens")  # no listener: nothing happens
+    with listening(lambda stage, done, total: heard.append((stage.split()[0], done, total))):
+        run(planar_run / "p.csv", XY, tmp_path, RunOptions(verify=False, knot_spacing_mm=2.0))
+    assert [h[0] for h in heard] == ["reading", "fitting", "scheduling", "splitting", "writing"]
+    assert heard[2][1:] == (0, 1)
+
+
+def test_batch_names_the_files_in_flight_on_a_terminal(tmp_path, monkeypatch):
+    import importlib
+
+    # (feedopt.cli.batch the attribute is the click command; the module is looked up by name)
+    cli_batch = importlib.import_module("feedopt.cli.batch")
+    src = tmp_path / "in"
+    src.mkdir()
+    shutil.copy(SAMPLES / "planar_corners.csv", src / "a.csv")
+    r = invoke("batch", src, "-m", XY, "-o", tmp_path / "o", "-j", "1", *FAST)
+    # off a terminal: the line per finished file, nothing else
+    assert [ln.split()[:2] for ln in r.stderr.splitlines()] == [["ok", "a.csv"]] and "\x1b[" not in r.stderr
+    fake_terminal(monkeypatch, cli_batch)
+    r = invoke("batch", src, "-m", XY, "-o", tmp_path / "o", "-j", "1", "--force", *FAST)
+    assert r.exit_code == 0 and "running a.csv" in r.stderr
+    assert "feedopt batch: 1 file(s)" in r.stdout
+
+
+def test_ellipsize_middle_keeps_both_ends_and_tells_names_apart():
+    from feedopt.cli.common import ellipsize_middle
+
+    assert ellipsize_middle(["short.csv"], 20) == ["short.csv"]
+    cut = ellipsize_middle(["blades/ac5_blade_variant_01.csv", "blades/ac5_blade_variant_02.csv"], 12)
+    # balanced: 5 characters of the head, 6 of the tail
+    assert cut == ["blade…01.csv", "blade…02.csv"]
+    # the ends agree, so the balanced cut makes them identical: the cut moves until it does not
+    names = ["cell_A_roughing_final.ngc", "cell_B_roughing_final.ngc"]
+    cut = ellipsize_middle(names, 10)
+    assert len(set(cut)) == 2 and all(len(c) == 10 and "…" in c for c in cut)
+    assert all(n.startswith(c.split("…")[0]) and n.endswith(c.split("…")[1]) for n, c in zip(names, cut))
+    # names alike over more than the width stay whole rather than look the same
+    names = ["x" * 20 + "1", "x" * 20 + "2" + "x" * 20]
+    assert len(set(ellipsize_middle(names, 8))) == 2
+
+
+def test_batch_table_fits_80_columns(tmp_path):
+    src = tmp_path / "in" / "customer_acme_turbine_blades"
+    src.mkdir(parents=True)
+    for k in (1, 2):
+        shutil.copy(SAMPLES / "planar_corners.csv", src / f"planar_corners_finishing_pass_{k:02d}.csv")
+    out = tmp_path / "o"
+    r = invoke("batch", tmp_path / "in", "-m", XY, "-o", out, "-j", "1", *FAST, env={"COLUMNS": "80"})
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.splitlines()
+    assert max(len(ln) for ln in lines) <= 80
+    rows = [ln for ln in lines if "…" in ln]
+    assert len(rows) == 2 and len({ln.split()[0] for ln in rows}) == 2  # cut, and still told apart
+    for k in (1, 2):
+        own = json.loads((out / "customer_acme_turbine_blades" /
+                          f"planar_corners_finishing_pass_{k:02d}.summary.json").read_text())
+        # the numbers whole, on the row of their own file
+        row = next(ln for ln in rows if f"{k:02d}.csv" in ln.split()[0])
+        assert f"{own['cycle_time_programmed_s']:.3f} -> {own['cycle_time_s']:.3f}" in row
+        assert row.split()[1] == str(own["blocks"])
+
+
+# -- 8, 9: every numeric column header has its unit; "within limits" means every limit ----------
+
+def test_inspect_and_validate_headers_carry_units():
+    r = invoke("inspect", SAMPLES / "ac5_blade.csv", "-m", AC, env={"COLUMNS": "80"})
+    assert r.exit_code == 0
+    assert "[rad/s]" in r.stdout and "[s^2]" in r.stdout and "A [deg]" in r.stdout and "X [mm]" in r.stdout
+    assert max(len(ln) for ln in r.stdout.splitlines()) <= 80
+    r = invoke("validate", BC, env={"COLUMNS": "80"})
+    assert r.exit_code == 0
+    for unit in ("[unit/s]", "[unit/s^2]", "[unit/s^3]", "[rad/s]", "[s^3]", "B [rad]", "X [mm]"):
+        assert unit in r.stdout, unit
+    assert max(len(ln) for ln in r.stdout.splitlines()) <= 80
+
+
+def test_compare_headers_units_and_every_limit_verdict():
+    # the blade's uniform-slow case meets the contour limit but its instant start breaks the
+    # axis jerk limits: "contour only", not "yes"
+    r = invoke("compare", SAMPLES / "ac5_blade.csv", "-m", AC, env={"COLUMNS": "80"})
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.splitlines()
+    assert max(len(ln) for ln in lines) <= 80
+    for unit in ("[mm/s]", "[s]", "[pu]", "[um]", "[mrad]", "[-]", "[%]"):
+        assert unit in r.stdout, unit
+    slow = next(ln for ln in lines if ln.startswith("uniform") and ln.rstrip().endswith("contour"))
+    nums = [float(v) for v in slow.split()[1:9]]
+    drive = nums[6]
+    assert drive > 1.01 and nums[3] <= 20.0  # drive ratio over its limit, contour within 20 um
+    opt = next(ln for ln in lines if ln.startswith("optimized"))
+    assert opt.split()[-1] == "yes" and float(opt.split()[7]) <= 1.01
+    assert "every simulated limit" in r.stdout
+
+
+# -- 10: Ctrl-C exits 130 and leaves nothing half-written -----------------------------------------
+
+def test_interrupt_exits_130_with_nothing_written(planar_run, tmp_path, monkeypatch):
+    import feedopt.batch
+    import feedopt.pipeline
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(feedopt.pipeline, "compute", interrupted)
+    out = tmp_path / "o"
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", out, *FAST)
+    assert r.exit_code == 130 and r.stderr.strip() == "feedopt: interrupted" and r.stdout == ""
+    assert not out.exists()
+    monkeypatch.setattr(feedopt.batch, "run_local", interrupted)
+    r = invoke("batch", planar_run, "-m", XY, "-o", out, "--glob", "p.csv", *FAST)
+    assert r.exit_code == 130 and not (out / "batch-summary.json").exists()
+
+
+def test_sigint_exits_130(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "feedopt", "run", str(SAMPLES / "ac5_blade.csv"), "-m", str(AC),
+                          "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)  # past the imports, inside the optimisation (the run takes several seconds)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "feedopt: interrupted" in err and "Traceback" not in err
+    assert not out.exists() or not [f for f in out.iterdir()]
+
+
+# -- 12: small things -------------------------------------------------------------------------
+
+def test_missing_top_level_key_names_it(tmp_path):
+    m = tmp_path / "typo8.yaml"
+    text = XY.read_text()
+    start = text.index("contour:")
+    m.write_text(text[:start])
+    r = invoke("validate", m)
+    assert r.exit_code == 1
+    line = r.stderr.strip()
+    assert "missing top-level key 'contour'" in line and ": :" not in line and line.count("\n") == 0
+
+
+def test_excite_header_states_the_block_durations(tmp_path):
+    prog = tmp_path / "excite.nc"
+    r = invoke("excite", "-m", XY, "-o", prog, "--duration-s", "1", "-q")
+    assert r.exit_code == 0, r.output
+    text = prog.read_text()
+    # every G93 block carries its F (1/min): its duration is 60 / F seconds
+    durations_ms = [round(60.0 / float(w[1:]) * 1000, 6) for ln in text.splitlines() if not ln.startswith("(")
+                    for w in ln.split() if w.startswith("F")]
+    assert len(durations_ms) > 900
+    header = text.splitlines()[1]
+    assert f"{len(durations_ms)} G93 blocks of 2 ms" in header
+    longer = [d for d in durations_ms if d > 2.0]
+    if longer:
+        assert f"{len(longer)} of them {max(longer):g} ms" in header or f"to {max(longer):g} ms" in header
+    else:
+        assert "multiple" not in header
+
+
+def test_run_says_the_end_overshoot_is_not_limited(planar_run, tmp_path):
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", tmp_path, "--knot-spacing", "2")
+    assert r.exit_code == 0
+    line = next(ln for ln in r.stdout.replace("\n", " ").split("simulated:")[1:])
+    assert "end overshoot" in line and "(not limited: --end-overshoot-limit)" in line
+    r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", tmp_path, "--knot-spacing", "2",
+               "--end-overshoot-limit", "1")
+    assert "(limit 1000 um)" in r.stdout.replace("\n", " ")
