@@ -174,8 +174,8 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
             f"machine {machine.name}")
     t = Table(title="tracking series e = K1 r' + K2 r'' + K3 r''': identified, its 95% "
               "confidence interval, and 'file': Maclaurin of the machine file's G(s)")
-    for col in ("axis", "K1 \\[s]", "K2 \\[s^2]", "K3 \\[s^3]", "R^2", "RMS resid.", "cond."):
-        t.add_column(col, justify="right")
+    for col in ("axis", "K1 [s]", "K2 [s^2]", "K3 [s^3]", "R^2 [-]", "RMS resid. [um, mrad]", "cond. [-]"):
+        _column(t, col)
     for name, a in rep["axes"].items():
         rms = f"{a['rms_residual'] * 1000:.3g} {'um' if a['unit'] == 'mm' else 'mrad'}"
         t.add_row(name, *(f"{k:.4g}" for k in a["K"]), f"{a['r2']:.4f}", rms, f"{a['condition']:.3g}")
@@ -185,8 +185,8 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
     c.print(t)
     ft = Table(title="closed loop G(s) fitted with G(0) = 1; |ΔG/G|: largest deviation from the machine "
                "file's G up to its bandwidth")
-    for col in ("axis", "poles \\[rad/s]", "bandwidth \\[rad/s]", "RMS resid.", "R^2 (e)", "|ΔG/G|"):
-        ft.add_column(col, justify="right")
+    for col in ("axis", "poles [rad/s]", "bandwidth [rad/s]", "RMS resid. [um, mrad]", "R^2 (e) [-]", "|ΔG/G| [%]"):
+        _column(ft, col)
     for name, a in rep["axes"].items():
         tf = a["transfer_function"]
         if tf is None:
@@ -194,7 +194,7 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
             continue
         pl = ", ".join(f"{re:.4g}" + (f"{im:+.3g}j" if abs(im) > 1e-9 else "") for re, im in tf["poles"])
         rms = f"{tf['rms_residual'] * 1000:.3g} {'um' if a['unit'] == 'mm' else 'mrad'}"
-        match = "-" if tf["model_match"] is None else f"{tf['model_match']:.2%}"
+        match = "-" if tf["model_match"] is None else f"{tf['model_match'] * 100:.2f}"
         ft.add_row(name, pl, f"{tf['bandwidth_rad_s']:.1f}", rms, f"{tf['r2']:.5f}", match)
     c.print(ft)
     if output:
@@ -308,13 +308,14 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
 
     t = Table(title=f"excitation for {machine.name}: {rep['duration_s']:.2f} s, "
               f"{exc.block_period_s * 1000:g} ms blocks")
-    for col in ("axis", "t \\[s]", "band \\[Hz]", "amplitude", "velocity", "acceleration", "jerk"):
-        t.add_column(col, justify="right")
+    for col in ("axis", "t\n[s]", "band\n[Hz]", "amplitude\n[mm, deg]", "velocity\n[% of limit]",
+                "acceleration\n[% of limit]", "jerk\n[% of limit]"):
+        _column(t, col)
     for s in sweeps:
         pr = s["peak_ratio"]
         t.add_row(s["axis"], f"{s['t_start_s']:.2f}-{s['t_end_s']:.2f}", f"{s['f_min_hz']:.3g}-{s['f_max_hz']:.3g}",
-                  f"{s['amplitude']:.4g} {s['unit']}", f"{pr['velocity']:.0%}", f"{pr['acceleration']:.0%}",
-                  f"{pr['jerk']:.0%}")
+                  f"{s['amplitude']:.4g} {s['unit']}", f"{pr['velocity'] * 100:.0f}",
+                  f"{pr['acceleration'] * 100:.0f}", f"{pr['jerk'] * 100:.0f}")
     c = _out()
     c.print(t)
     c.print(f"wrote {output}" + (f" and {csv_path}" if csv_path else "")
