@@ -387,10 +387,10 @@ def test_compare_headers_units_and_every_limit_verdict():
     assert max(len(ln) for ln in lines) <= 80
     for unit in ("[mm/s]", "[s]", "[pu]", "[um]", "[mrad]", "[-]", "[%]"):
         assert unit in r.stdout, unit
-    slow = next(ln for ln in lines if ln.startswith("uniform") and ln.rstrip().endswith("contour"))
-    nums = [float(v) for v in slow.split()[1:9]]
-    drive = nums[6]
-    assert drive > 1.01 and nums[3] <= 20.0  # drive ratio over its limit, contour within 20 um
+    slow = next(ln for ln in lines if ln.startswith("uniform slow")).split()
+    feed, cycle, time_pu, contour, error_pu, orient, drive, free = map(float, slow[2:10])
+    assert slow[10] == "contour"  # "contour only" (the second word may wrap onto the next line)
+    assert drive > 1.01 and contour <= 20.0  # drive ratio over its limit, contour within 20 um
     opt = next(ln for ln in lines if ln.startswith("optimized"))
     assert opt.split()[-1] == "yes" and float(opt.split()[7]) <= 1.01
     assert "every simulated limit" in r.stdout

@@ -304,12 +304,10 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
         click.echo(dumps(rep))
     if quiet or as_json:
         return
-    from rich.table import Table
-
-    t = Table(title=f"excitation for {machine.name}: {rep['duration_s']:.2f} s, "
-              f"{exc.block_period_s * 1000:g} ms blocks")
-    for col in ("axis", "t\n[s]", "band\n[Hz]", "amplitude\n[mm, deg]", "velocity\n[% of limit]",
-                "acceleration\n[% of limit]", "jerk\n[% of limit]"):
+    t = _table(f"excitation for {machine.name}: {rep['duration_s']:.2f} s, "
+               f"{exc.block_period_s * 1000:g} ms blocks")
+    for col in ("axis", "t\n[s]", "band\n[Hz]", "amplitude\n[mm, deg]", "velocity\n[% limit]",
+                "acceleration\n[% limit]", "jerk\n[% limit]"):
         _column(t, col)
     for s in sweeps:
         pr = s["peak_ratio"]
