@@ -387,9 +387,12 @@ def test_compare_headers_units_and_every_limit_verdict():
     assert max(len(ln) for ln in lines) <= 80
     for unit in ("[mm/s]", "[s]", "[pu]", "[um]", "[mrad]", "[-]", "[%]"):
         assert unit in r.stdout, unit
-    slow = next(ln for ln in lines if ln.startswith("uniform slow")).split()
-    feed, cycle, time_pu, contour, error_pu, orient, drive, free = map(float, slow[2:10])
-    assert slow[10] == "contour"  # "contour only" (the second word may wrap onto the next line)
+    # the case name and the verdict are text: at 80 columns they may wrap onto a second line
+    i = next(i for i, ln in enumerate(lines) if ln.startswith("uniform")
+             and ("slow" in ln.split() or lines[i + 1].split()[:1] == ["slow"]))
+    slow = [t for t in lines[i].split() if t not in ("uniform", "slow")]
+    feed, cycle, time_pu, contour, error_pu, orient, drive, free = map(float, slow[:8])
+    assert slow[8] == "contour" and "only" in lines[i] + lines[i + 1]
     assert drive > 1.01 and contour <= 20.0  # drive ratio over its limit, contour within 20 um
     opt = next(ln for ln in lines if ln.startswith("optimized"))
     assert opt.split()[-1] == "yes" and float(opt.split()[7]) <= 1.01
@@ -469,3 +472,59 @@ def test_run_says_the_end_overshoot_is_not_limited(planar_run, tmp_path):
     r = invoke("run", planar_run / "p.csv", "-m", XY, "-o", tmp_path, "--knot-spacing", "2",
                "--end-overshoot-limit", "1")
     assert "(limit 1000 um)" in r.stdout.replace("\n", " ")
+
+
+# -- 11: the model documentation is in the repository --------------------------------------------
+
+#: written on the kinematic-chains branch (docs/kinematics.md); linked from here before it merges
+PENDING_DOCS = {"docs/kinematics.md"}
+
+
+def test_readme_and_help_link_only_inside_the_repository():
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    assert "MODEL.md" not in readme and "shared/spec" not in readme
+    links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", readme)
+    assert "docs/model.md" in links
+    for link in links:
+        if "://" in link:
+            continue
+        assert not link.startswith(".."), link
+        assert (ROOT / link).is_file() or link in PENDING_DOCS, link
+    model = (ROOT / "docs" / "model.md").read_text()
+    for link in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", model):
+        assert (ROOT / "docs" / link).is_file() or f"docs/{link}" in PENDING_DOCS, link
+    # the README's section anchors exist in docs/model.md (GitHub's slugs of its headings)
+    slugs = {re.sub(r"[^a-z0-9 -]", "", h.lower()).replace(" ", "-")
+             for h in re.findall(r"^#+ (.+)$", model, flags=re.M)}
+    for anchor in re.findall(r"docs/model\.md#([^)]+)\)", readme):
+        assert anchor in slugs, anchor
+    for cmd in ([], ["run"], ["verify"], ["inspect"], ["compare"], ["batch"], ["validate"], ["identify"],
+                ["excite"]):
+        r = invoke(*cmd, "--help")
+        assert r.exit_code == 0 and "MODEL.md" not in r.stdout and "../shared" not in r.stdout, cmd
+
+
+def test_model_doc_states_the_feed_law_the_code_uses():
+    # docs/model.md: f = h^(2/3), f f' = (2/3) h^(1/3) h', f (f'^2 + f f'') = (2/9) h'^2 + (2/3) h h''.
+    # Check those against the feed spline by finite differences in time of s(t).
+    import numpy as np
+
+    from feedopt.feed import FeedSpline, feed_knots
+
+    model = (ROOT / "docs" / "model.md").read_text()
+    assert "h(s) = f(s)^(3/2)" in model and "(2/9) h'² + (2/3) h h''" in model
+    knots = feed_knots(10.0, 2.0)
+    n = knots.size - 6
+    coef = np.r_[0.0, np.linspace(50.0, 120.0, n - 2), 0.0]
+    fs = FeedSpline(knots, coef, 10.0)
+    s = np.linspace(2.0, 8.0, 7)
+    v, a, j = fs.tangential(s)
+    ds = 1e-3
+    f = lambda x: fs.feed(x)  # noqa: E731
+    fp = (f(s + ds) - f(s - ds)) / (2 * ds)
+    fpp = (f(s + ds) - 2 * f(s) + f(s - ds)) / ds ** 2
+    assert np.allclose(v, f(s))
+    assert np.allclose(a, f(s) * fp, rtol=1e-5)
+    assert np.allclose(j, f(s) * (fp ** 2 + f(s) * fpp), rtol=1e-3)
