@@ -418,19 +418,34 @@ def test_interrupt_exits_130_with_nothing_written(planar_run, tmp_path, monkeypa
     assert r.exit_code == 130 and not (out / "batch-summary.json").exists()
 
 
+SIGINT_SCRIPT = r"""
+import sys
+from feedopt.cli import main
+from feedopt.progress import listening
+
+def tell(stage, done, total):
+    print("stage:", stage, file=sys.stderr, flush=True)
+
+with listening(tell):
+    main(sys.argv[1:])
+"""
+
+
 def test_sigint_exits_130(tmp_path):
     import signal
-    import time
 
     out = tmp_path / "o"
-    p = subprocess.Popen([sys.executable, "-m", "feedopt", "run", str(SAMPLES / "ac5_blade.csv"), "-m", str(AC),
+    p = subprocess.Popen([sys.executable, "-c", SIGINT_SCRIPT, "run", str(SAMPLES / "ac5_blade.csv"), "-m", str(AC),
                           "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)  # past the imports, inside the optimisation (the run takes several seconds)
+    # interrupt once the optimisation is under way (the stage notes say when), not on a timer
+    for line in p.stderr:
+        if line.startswith("stage: scheduling"):
+            break
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert "feedopt: interrupted" in err and "Traceback" not in err
-    assert not out.exists() or not [f for f in out.iterdir()]
+    assert not out.exists() or not list(out.iterdir())
 
 
 # -- 12: small things -------------------------------------------------------------------------
