@@ -97,7 +97,7 @@ def _print_run_summary(summary: dict) -> None:
                 + _overshoot_limit(ver) + ", "
                 f"free time {ver.get('free_time_fraction', 0.0) * 100:.1f}%, "
                 f"{ver['rounds']} guarantee round(s): {'[green]within limits[/]' if ver['ok'] else '[red]LIMIT EXCEEDED[/]'}")
-    c.print(f"wrote {summary['outputs']['nc']}")
+    c.print(f"wrote {summary['outputs']['nc']}", markup=False)
 
 
 @click.command()
