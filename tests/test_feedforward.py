@@ -225,7 +225,7 @@ def test_validate_and_inspect_show_the_gains(tmp_path):
     assert any("Kvff" in w for w in info["warnings"])
     assert "warning" in r.stderr and "exceeds B/K" in r.stderr
     r = CliRunner().invoke(main, ["validate", str(path)])
-    assert "Kvff" in r.stderr and "Kaff" in r.stderr   # the tables go to stderr
+    assert "Kvff" in r.stdout and "Kaff" in r.stdout   # the tables go to stdout
     r = CliRunner().invoke(main, ["inspect", str(ROOT / "samples" / "planar_corners.ngc"), "-m", str(path),
                                   "--json"])
     assert r.exit_code == 0, r.output
@@ -234,7 +234,7 @@ def test_validate_and_inspect_show_the_gains(tmp_path):
     assert any("exceeds B/K" in w for w in rep["warnings"])
     # without feed-forward the validate table keeps its columns
     r = CliRunner().invoke(main, ["validate", str(ROOT / "configs" / "thesis-5axis-ac.yaml")])
-    assert r.exit_code == 0 and "Kvff" not in r.stderr
+    assert r.exit_code == 0 and "Kvff" not in r.stdout
 
 
 def test_planar_run_with_acceleration_feedforward_predicts_the_simulation(tmp_path):

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from .machine import Machine
 from .path import PathSpline
@@ -106,6 +105,9 @@ class _Loops:
     from rest: the filter states carry over, so the chunks give what one long filter does."""
 
     def __init__(self, machine: Machine, q0: np.ndarray, dt: float | None = None):
+        from scipy import signal  # (a second to import: only where a simulation runs)
+
+        self._lfilter = signal.lfilter
         self.dt = machine.servo_period_s if dt is None else dt
         self.q0 = np.asarray(q0, dtype=float)
         self.filters = []
@@ -127,7 +129,7 @@ class _Loops:
         for j, f in enumerate(self.filters):
             u = q[:, j] - self.q0[j]
             if f is not None:
-                y, f[2] = signal.lfilter(f[0], f[1], u[pad_lo:stop], zi=f[2])
+                y, f[2] = self._lfilter(f[0], f[1], u[pad_lo:stop], zi=f[2])
                 out[:, j] = y + self.q0[j]
             else:
                 # only identified K1..K3: y = r - (K1 r' + K2 r'' + K3 r''') by central differences

@@ -252,6 +252,11 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
 
     while rounds < rounds_max:
         ok = ver.summary["ok"]
+        if not ok:
+            from .progress import note
+
+            note(f"guarantee round {rounds + 1} of {rounds_max}: repairing where the simulation exceeds a limit",
+                 rounds, rounds_max)
         changed = False
         for k, sc in enumerate(scheds):
             if getattr(sc, "rotary", False):
