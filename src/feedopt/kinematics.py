@@ -1,24 +1,27 @@
 r"""Machine kinematics: tool pose (tooltip P, tool axis O) in the part frame <-> machine axes q.
 
-Rotary-table machines share one form. With M(θ) the rotation from part to machine frame and
-d(θ) the pivot offset, the tool pointing along machine +Z:
+A five-axis machine is a :class:`Chain` of two rotaries on the table side and/or the head side
+(docs/kinematics.md). With M(θ) the table's rotation (part -> machine frame), d(θ) the table's
+translation less the head's tooltip lever, and M_h(θ) the head's rotation:
 
 .. math::
 
-    [X, Y, Z]^T = M(θ) P + d(θ), \qquad O = M(θ)^T e_z,
+    [X, Y, Z]^T = M(θ) P + d(θ), \qquad O = M(θ)^T M_h(θ) e_z,
     \qquad P = M^T ([X, Y, Z]^T - d)
 
 ``ac-table`` (MODEL.md section 2): :math:`M = R_x(A) R_z(π - C)`,
 :math:`d = R_x(A) [0, 0, L_{ac,z}] + [0, 0, L_{tya,z}]`.
 ``bc-table``: :math:`M = R_y(B) R_z(C)`, :math:`d = R_y(B) [0, 0, L_{bc,z}] + [0, 0, L_{tyb,z}]`.
-All functions are vectorised over leading dimension n; angles in rad.
+``ab-table``, ``ac-head``, ``bc-head``, ``b-head-c-table`` and ``chain`` are built the same way
+from their chains. All functions are vectorised over leading dimension n; angles in rad.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
-
 
 def _rx(a):
     c, s = np.cos(a), np.sin(a)
@@ -55,6 +58,262 @@ def _drz(c_):
     z = np.zeros_like(c_)
     return np.stack([np.stack([-s, -c, z], -1), np.stack([c, -s, z], -1), np.stack([z, z, z], -1)], -2)
 
+def _skew(u) -> np.ndarray:
+    x, y, z = u
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+_ELEMENTARY = {(1.0, 0.0, 0.0): ("x", 1.0), (-1.0, 0.0, 0.0): ("x", -1.0), (0.0, 1.0, 0.0): ("y", 1.0),
+               (0.0, -1.0, 0.0): ("y", -1.0), (0.0, 0.0, 1.0): ("z", 1.0), (0.0, 0.0, -1.0): ("z", -1.0)}
+_ELEM_FN = {"x": _rx, "y": _ry, "z": _rz}
+
+
+def _axis_rot(u: tuple, phi: np.ndarray) -> np.ndarray:
+    """Rotation (n, 3, 3) by phi about the unit vector u (Rodrigues; exact elementary form for ±x, ±y, ±z)."""
+    el = _ELEMENTARY.get(tuple(float(v) for v in u))
+    if el is not None:
+        f = _ELEM_FN[el[0]]
+        return f(-phi) if el[1] < 0 else f(phi)
+    K = _skew(u)
+    s, c = np.sin(phi)[:, None, None], np.cos(phi)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+#: sides of a rotary: on the table (turns the part) or in the head (turns the tool)
+SIDES = ("table", "head")
+
+
+@dataclass(frozen=True)
+class Rotary:
+    r"""One rotary axis of a chain.
+
+    Attributes
+    ----------
+    name : axis letter (``A``, ``B`` or ``C``).
+    direction : unit vector of the axis in the machine frame with every rotary at zero.
+    point_mm : a point on the axis, machine frame, every rotary at zero, zero tool length (for
+        head rotaries: relative to the spindle nose); the chain adds its tool length along Z.
+    sign : +1 when a positive reading turns what the rotary carries (part or tool) right-handed
+        about ``direction``, -1 the other way.
+    side : ``"table"`` or ``"head"``.
+    zero_rad : angle of the carried body at reading zero (the thesis's C: pi). The rotation is
+        :math:`R(u, σ θ + θ_0)` about the line through ``point_mm``.
+    """
+
+    name: str
+    direction: tuple[float, float, float]
+    point_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sign: int = 1
+    side: str = "table"
+    zero_rad: float = 0.0
+
+    def angle(self, reading: np.ndarray) -> np.ndarray:
+        """Rotation angle of the carried body for axis readings (rad)."""
+        return (reading if self.sign > 0 else -reading) + self.zero_rad
+
+
+@dataclass(frozen=True)
+class Chain:
+    r"""The rotaries of a five-axis machine and its tool-length convention.
+
+    ``rotaries``: the table ones in order from the machine base to the part, then the head ones
+    in order from the ram to the tool. The linear axes X Y Z read the tooltip with every rotary
+    at zero (tool length compensated, as G43 / TCP controls read them), the tool along machine
+    +Z. Each rotary turns about the line through its point shifted by ``tool_length_mm`` e_z
+    (LinuxCNC's trt kins add the tool offset to their z-offset the same way; on a head it is the
+    lever from the tooltip to the pivot). ``origin_mm``: a constant shift of the part frame in
+    the machine frame (MODEL.md's L offsets need it).
+
+    .. math::
+
+        X = T_t(θ) P - h(θ), \quad T_t = \mathrm{Tr}(o) G_1 \cdots G_m, \quad
+        h = G_{h1} \cdots G_{hk} \, 0, \quad G_j = \mathrm{Tr}(p_j) R_j \mathrm{Tr}(-p_j)
+    """
+
+    rotaries: tuple[Rotary, ...]
+    tool_length_mm: float = 0.0
+    origin_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def table(self) -> tuple[Rotary, ...]:
+        return tuple(r for r in self.rotaries if r.side == "table")
+
+    @property
+    def head(self) -> tuple[Rotary, ...]:
+        return tuple(r for r in self.rotaries if r.side == "head")
+
+    @property
+    def spin(self) -> Rotary:
+        """The rotary applied last to the tool axis: the part-side table rotary, else the ram-side head one."""
+        t, h = self.table, self.head
+        return t[-1] if t else h[0]
+
+    @property
+    def tilt(self) -> Rotary:
+        """The other rotary (it sets the tool axis's angle to the spin axis)."""
+        return next(r for r in self.rotaries if r is not self.spin)
+
+    @property
+    def names(self) -> tuple[str, str]:
+        """Rotary axis names in machine-axis order: tilt, then spin."""
+        return self.tilt.name, self.spin.name
+
+    def point(self, r: Rotary) -> np.ndarray:
+        return np.asarray(r.point_mm, dtype=float) + np.array([0.0, 0.0, self.tool_length_mm])
+
+    def column(self, r: Rotary) -> int:
+        """Which column of the rotary readings (tilt, spin) drives r."""
+        return 0 if r is self.tilt else 1
+
+    def screw(self, r: Rotary, rot: np.ndarray) -> np.ndarray:
+        """Homogeneous transform G (n, 4, 4) of one rotary at the readings ``rot`` (n, 2)."""
+        R = _axis_rot(r.direction, r.angle(rot[:, self.column(r)]))
+        p = self.point(r)
+        G = np.zeros((R.shape[0], 4, 4))
+        G[:, :3, :3] = R
+        G[:, :3, 3] = p - R @ p
+        G[:, 3, 3] = 1.0
+        return G
+
+    def dscrew(self, r: Rotary, rot: np.ndarray) -> np.ndarray:
+        """dG/dθ (n, 4, 4) = σ Ξ G, Ξ the axis's twist [[K, -K p], [0, 0]]."""
+        K = _skew(r.direction)
+        xi = np.zeros((4, 4))
+        xi[:3, :3] = K
+        xi[:3, 3] = -K @ self.point(r)
+        return r.sign * (xi @ self.screw(r, rot))
+
+    def _product(self, side, rot, origin, deriv_col=None):
+        n = rot.shape[0]
+        T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        T[:, :3, 3] = origin
+        hit = False
+        for r in side:
+            if deriv_col is not None and self.column(r) == deriv_col:
+                T, hit = T @ self.dscrew(r, rot), True
+            else:
+                T = T @ self.screw(r, rot)
+        return T if deriv_col is None or hit else np.zeros((n, 4, 4))
+
+    def transforms(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Table transform T_t (part -> machine) and head transform T_h (tool -> ram), (n, 4, 4) each."""
+        rot = np.atleast_2d(rot)
+        return (self._product(self.table, rot, self.origin_mm),
+                self._product(self.head, rot, (0.0, 0.0, 0.0)))
+
+    def dtransforms(self, rot: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per reading column (tilt, spin): (dT_t/dθ, dT_h/dθ)."""
+        rot = np.atleast_2d(rot)
+        return [(self._product(self.table, rot, self.origin_mm, col),
+                 self._product(self.head, rot, (0.0, 0.0, 0.0), col)) for col in (0, 1)]
+
+    def describe(self) -> list[str]:
+        """One line per rotary in chain order (side, role, direction, pivot, sign), then the tool length."""
+        lines = []
+        for r in self.rotaries:
+            role = "spin" if r is self.spin else "tilt"
+            d = ", ".join(f"{v:g}" for v in r.direction)
+            p = ", ".join(f"{v:g}" for v in self.point(r))
+            zero = f", zero {math.degrees(r.zero_rad):g} deg" if r.zero_rad else ""
+            lines.append(f"{r.name}: {r.side} {role}, direction ({d}), through ({p}) mm, sign {r.sign:+d}{zero}")
+        origin = ", ".join(f"{v:g}" for v in self.origin_mm)
+        lines.append(f"tool length {self.tool_length_mm:g} mm"
+                     + (f", part origin ({origin}) mm" if any(self.origin_mm) else ""))
+        return lines
+
+
+#: presets: kinematics.type -> (tilt, spin), each (name, direction, side, sign, zero_rad)
+PRESETS = {
+    "ac-table": (("A", (1.0, 0.0, 0.0), "table", 1, 0.0), ("C", (0.0, 0.0, 1.0), "table", -1, math.pi)),
+    "bc-table": (("B", (0.0, 1.0, 0.0), "table", 1, 0.0), ("C", (0.0, 0.0, 1.0), "table", 1, 0.0)),
+    "ab-table": (("A", (1.0, 0.0, 0.0), "table", 1, 0.0), ("B", (0.0, 1.0, 0.0), "table", 1, 0.0)),
+    "ac-head": (("A", (1.0, 0.0, 0.0), "head", 1, 0.0), ("C", (0.0, 0.0, 1.0), "head", 1, 0.0)),
+    "bc-head": (("B", (0.0, 1.0, 0.0), "head", 1, 0.0), ("C", (0.0, 0.0, 1.0), "head", 1, 0.0)),
+    "b-head-c-table": (("B", (0.0, 1.0, 0.0), "head", 1, 0.0), ("C", (0.0, 0.0, 1.0), "table", 1, 0.0)),
+}
+
+
+def preset_chain(kind: str, legacy_offsets_mm: tuple[float, float] = (0.0, 0.0),
+                 rot_point_mm=(0.0, 0.0, 0.0), axis_offset_mm=(0.0, 0.0, 0.0),
+                 tool_length_mm: float = 0.0) -> Chain:
+    """The chain of a preset with the shared geometry keys (docs/kinematics.md).
+
+    The spin rotary's axis passes through ``rot_point_mm`` and the tilt's through
+    ``rot_point_mm + axis_offset_mm`` (LinuxCNC's trt kins: C through the rot-point, A or B
+    through rot-point + offset), except on ``b-head-c-table``, whose B pivot is ``rot_point_mm``
+    (relative to the spindle nose) and whose C table axis passes through ``axis_offset_mm``.
+    ``legacy_offsets_mm`` = (L_ac_z, L_tya_z) or (L_bc_z, L_tyb_z) as MODEL.md section 2 has them.
+    """
+    (tn, td, ts, tsg, tz), (sn, sd, ss, ssg, sz) = PRESETS[kind]
+    rp = np.asarray(rot_point_mm, dtype=float)
+    ao = np.asarray(axis_offset_mm, dtype=float)
+    L1, L2 = (float(v) for v in legacy_offsets_mm)
+    p_tilt, p_spin = (rp, ao) if kind == "b-head-c-table" else (rp + ao, rp)
+    p_tilt = p_tilt - np.array([0.0, 0.0, L1])
+    tilt = Rotary(tn, td, tuple(float(v) for v in p_tilt), tsg, ts, tz)
+    spin = Rotary(sn, sd, tuple(float(v) for v in p_spin), ssg, ss, sz)
+    # tables: the trunnion carries the spin table; heads: the spin head carries the fork;
+    # head-table: the table rotary first (chain order lists the table side first)
+    order = (tilt, spin) if ts == "table" and ss == "table" else (spin, tilt)
+    return Chain(order, float(tool_length_mm), (0.0, 0.0, L1 + L2))
+
+
+_QUARTER = (0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi)
+
+
+def _snap(x: float) -> float:
+    """x as an exact multiple of pi/2 in (-pi, pi] when it is one to round-off (presets keep their bits)."""
+    k = round(x / (0.5 * math.pi))
+    if abs(x - k * 0.5 * math.pi) < 1e-12:
+        return _QUARTER[k % 4]
+    return float(x)
+
+
+@dataclass(frozen=True)
+class SpinTiltFrame:
+    r"""The two-rotary orientation equation in its canonical frame.
+
+    With o = E O (rows e1, e2, e3: e3 along the spin axis, e1 along the tilt axis at spin zero,
+    e2 = e3 × e1) every orthogonal two-rotary chain reads
+
+    .. math:: o = (\sin c' \sin τ, \; -\cos c' \sin τ, \; \cos τ)
+
+    where the tilt reading is τ + ``tilt_zero`` and the spin reading ``lam`` c'. τ is the tool
+    axis's angle from the spin axis, so the pole (spin undefined) is τ = 0 and the two branches
+    are the signs of τ. On ``ac-table`` E is the identity and o = O (MODEL.md section 2).
+    """
+
+    E: np.ndarray
+    lam: float
+    tilt_zero: float
+
+
+def _spin_tilt_frame(chain: Chain) -> SpinTiltFrame:
+    sp, tl = chain.spin, chain.tilt
+    ez = np.array([0.0, 0.0, 1.0])
+    # O = R(a_o, s_o α_o) R(a_i, s_i α_i) e_z: table rotations enter transposed (s = -1)
+    a_o = np.asarray(sp.direction, dtype=float)
+    s_o = -1.0 if sp.side == "table" else 1.0
+    rho = 1.0 if a_o @ ez >= -1e-12 else -1.0   # e3 on the tool's side, so the pole is τ = 0
+    e3 = rho * a_o
+    lam = rho * s_o * sp.sign
+    mu = rho * s_o * sp.zero_rad
+    a_i = np.asarray(tl.direction, dtype=float)
+    s_i = -1.0 if tl.side == "table" else 1.0
+    e1 = s_i * tl.sign * a_i                    # a positive tilt reading turns right-handed about e1
+    if abs(e1 @ e3) > 1e-9 or abs(e1 @ ez) > 1e-9:
+        raise ValueError(f"rotaries {tl.name} and {sp.name}: the inverse kinematics needs the tilt "
+                         "axis perpendicular to the spin axis and to the tool axis (non-orthogonal, "
+                         "nutating heads are not supported)")
+    e2 = np.cross(e3, e1)
+    tilt_zero = _snap(math.atan2(float(e2 @ ez), float(e3 @ ez)) - tl.sign * tl.zero_rad)
+    # turn (e1, e2) about e3 by the spin's zero angle, so the spin reading is lam c' exactly
+    beta = _snap(mu)
+    cs = {0.0: (1.0, 0.0), 0.5 * math.pi: (0.0, 1.0), math.pi: (-1.0, 0.0), -0.5 * math.pi: (0.0, -1.0)}
+    cb, sb = cs.get(beta, (math.cos(beta), math.sin(beta)))
+    E = np.array([cb * e1 + sb * e2, -sb * e1 + cb * e2, e3]) + 0.0
+    return SpinTiltFrame(E, float(lam), float(tilt_zero))
+
 
 @dataclass(frozen=True)
 class InverseResult:
@@ -64,21 +323,28 @@ class InverseResult:
     singular: np.ndarray
 
 
+#: kinematics types a machine file may name: planar, 3-axis, the five-axis presets and ``chain``
+KINDS = ("xyz", "xy", *PRESETS, "chain")
+
+
 @dataclass(frozen=True)
 class Kinematics:
     """Kinematic transform of one machine.
 
     Attributes
     ----------
-    kind : ``"xyz"``, ``"xy"``, ``"ac-table"`` or ``"bc-table"``.
-    offsets_mm : pivot offsets (``L_ac_z``, ``L_tya_z`` for ac-table; ``L_bc_z``, ``L_tyb_z``
-        for bc-table).
-    tilt_sign : +1 or -1, which of the two tilt solutions the inverse picks (A >= 0 or A <= 0)
-        without a :class:`BranchPlan`, and the one a plan prefers at a segment's start.
-    singular_tilt_rad : below this tilt the rotary C is undefined and held; a tool axis that
-        passes the pole closer than this is taken as passing through it.
-    tilt_travel_rad : travel of the tilt axis (A or B), or None (both signs allowed).
+    kind : ``"xyz"``, ``"xy"``, a preset of :data:`PRESETS` or ``"chain"``.
+    offsets_mm : MODEL.md's pivot offsets (``L_ac_z``, ``L_tya_z`` for ac-table; ``L_bc_z``,
+        ``L_tyb_z`` for bc-table); they build the preset chain when ``chain`` is not given.
+    tilt_sign : +1 or -1, which of the two tilt solutions the inverse picks (the sign of the
+        tool axis's angle τ from the spin axis: A >= 0 or A <= 0 on ac-table) without a
+        :class:`BranchPlan`, and the one a plan prefers at a segment's start.
+    singular_tilt_rad : below this angle between tool axis and spin axis the spin rotary is
+        undefined and held; a tool axis that passes the pole closer than this is taken as
+        passing through it.
+    tilt_travel_rad : travel of the tilt axis, or None (both signs allowed).
     branch_fixed : the machine file fixed the branch (``tilt_branch``): plans never switch it.
+    chain : the rotaries (five-axis kinds); built from the preset when not given.
     """
 
     kind: str
@@ -87,11 +353,19 @@ class Kinematics:
     singular_tilt_rad: float = 1e-5
     tilt_travel_rad: tuple[float, float] | None = None
     branch_fixed: bool = False
+    chain: Chain | None = None
+
+    def __post_init__(self):
+        if self.chain is None and self.kind in PRESETS:
+            object.__setattr__(self, "chain", preset_chain(self.kind, tuple(self.offsets_mm)))
 
     @property
     def axis_names(self) -> tuple[str, ...]:
-        return {"xyz": ("X", "Y", "Z"), "xy": ("X", "Y"), "ac-table": ("X", "Y", "Z", "A", "C"),
-                "bc-table": ("X", "Y", "Z", "B", "C")}[self.kind]
+        if self.kind == "xyz":
+            return ("X", "Y", "Z")
+        if self.kind == "xy":
+            return ("X", "Y")
+        return ("X", "Y", "Z", *self.chain.names)
 
     @property
     def rotary_names(self) -> tuple[str, ...]:
@@ -101,34 +375,65 @@ class Kinematics:
     def five_axis(self) -> bool:
         return len(self.axis_names) == 5
 
-    # -- rotation and offset as functions of the rotary angles ---------------------------
-    def _tilt_rot(self, t):
-        return _rx(t) if self.kind == "ac-table" else _ry(t)
-
-    def _dtilt_rot(self, t):
-        return _drx(t) if self.kind == "ac-table" else _dry(t)
-
-    def _spin(self, c):
-        # MODEL.md's M(A, C) is Rx(A) Rz(pi - C): C turns the table the other way round.
-        return np.pi - c if self.kind == "ac-table" else c
+    @cached_property
+    def frame(self) -> SpinTiltFrame:
+        """The canonical spin/tilt frame of the chain (see :class:`SpinTiltFrame`)."""
+        return _spin_tilt_frame(self.chain)
 
     @property
-    def _dspin(self) -> float:
-        return -1.0 if self.kind == "ac-table" else 1.0
+    def tilt_zero(self) -> float:
+        """Tilt reading at which the tool axis lies on the spin axis (0 except on ab-table: 90 deg)."""
+        return self.frame.tilt_zero
+
+    # -- the orientation equation in the canonical frame ----------------------------------
+    def canon(self, O: np.ndarray) -> np.ndarray:
+        """Tool axes (..., 3) in the canonical spin/tilt frame (a copy of O on ac-table)."""
+        E = self.frame.E
+        if np.array_equal(E, np.eye(3)):
+            return np.array(O, dtype=float, copy=True)
+        # a signed permutation (every preset) is applied exactly, a general frame by products
+        return O[..., 0:1] * E[:, 0] + O[..., 1:2] * E[:, 1] + O[..., 2:3] * E[:, 2]
+
+    def pole_distance(self, O: np.ndarray) -> np.ndarray:
+        """sin of the angle between tool axis and spin axis, (n,): 0 at the pole."""
+        o = self.canon(np.atleast_2d(O))
+        return np.hypot(o[:, 0], o[:, 1])
+
+    def spin_of(self, O: np.ndarray, sign) -> np.ndarray:
+        """Spin reading in (-pi, pi] for unit tool axes O (n, 3) on the branch ``sign``."""
+        o = self.canon(O)
+        c = np.arctan2(sign * o[:, 0], -sign * o[:, 1])
+        return c if self.frame.lam > 0 else -c
+
+    def tilt_of(self, O: np.ndarray, sign) -> np.ndarray:
+        """Tilt reading for unit tool axes O (n, 3) on the branch ``sign`` (by atan2: exact at the pole)."""
+        o = self.canon(O)
+        return sign * np.arctan2(np.hypot(o[:, 0], o[:, 1]), o[:, 2]) + self.tilt_zero
+
+    def tilt_from_spin(self, O: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The tilt that, with spin reading c, points the tool closest to O (exactly O where c is O's azimuth)."""
+        o = self.canon(O)
+        a = c if self.frame.lam > 0 else -c
+        proj = o[:, 0] * np.sin(a) - o[:, 1] * np.cos(a)
+        return np.arctan2(proj, o[:, 2]) + self.tilt_zero
+
+    # -- rotation and offset as functions of the rotary angles ---------------------------
+    def transforms(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """M (n, 3, 3), d (n, 3) and the head's rotation M_h (n, 3, 3) at rotary readings ``rot`` (n, 2)."""
+        Tt, Th = self.chain.transforms(np.atleast_2d(rot))
+        return Tt[:, :3, :3], Tt[:, :3, 3] - Th[:, :3, 3], Th[:, :3, :3]
 
     def rotation(self, rot: np.ndarray) -> np.ndarray:
-        """M(θ), (n, 3, 3): part frame -> machine frame, for rotary angles ``rot`` (n, 2)."""
-        rot = np.atleast_2d(rot)
-        return self._tilt_rot(rot[:, 0]) @ _rz(self._spin(rot[:, 1]))
+        """M(θ), (n, 3, 3): part frame -> machine frame (the table's rotation), for ``rot`` (n, 2)."""
+        return self.transforms(rot)[0]
 
     def _offset(self, rot):
-        l1, l2 = self.offsets_mm
-        col = self._tilt_rot(rot[:, 0])[..., :, 2]
-        return col * l1 + np.array([0.0, 0.0, l2])
+        return self.transforms(rot)[1]
 
     def orientation(self, rot: np.ndarray) -> np.ndarray:
         """Tool axis O in the part frame from the rotary angles alone (TCP mode), (n, 3)."""
-        return self.rotation(rot)[:, 2, :]
+        M, _, Mh = self.transforms(rot)
+        return np.einsum("nji,nj->ni", M, Mh[:, :, 2])
 
     # -- transforms --------------------------------------------------------------------
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -140,18 +445,18 @@ class Kinematics:
             O = np.zeros_like(P)
             O[:, 2] = 1.0
             return P, O
-        rot = q[:, 3:5]
-        M = self.rotation(rot)
-        P = np.einsum("nji,nj->ni", M, q[:, :3] - self._offset(rot))
-        return P, M[:, 2, :].copy()
+        M, d, Mh = self.transforms(q[:, 3:5])
+        P = np.einsum("nji,nj->ni", M, q[:, :3] - d)
+        return P, np.einsum("nji,nj->ni", M, Mh[:, :, 2])
 
     def inverse(self, P: np.ndarray, O: np.ndarray | None = None, c_start=None,
                 s: np.ndarray | None = None) -> InverseResult:
-        """Pose -> machine axes, with C unwrapped continuously along the sequence.
+        """Pose -> machine axes, with the spin rotary (C) unwrapped continuously along the sequence.
 
-        Where the tilt is below ``singular_tilt_rad`` C is undefined; it is held at its last
-        defined value (or the first defined one at the start). ``c_start`` picks the turn of
-        C for the first pose (multi-turn tables); by default the first C lies in (-pi, pi].
+        Where the tool axis is within ``singular_tilt_rad`` of the spin axis C is undefined; it
+        is held at its last defined value (or the first defined one at the start). ``c_start``
+        picks the turn of C for the first pose (multi-turn tables); by default the first C lies
+        in (-pi, pi].
 
         ``c_start`` may instead be a segment's :class:`BranchPlan` (see :func:`plan_branches`):
         the poses are then points of that segment at arc lengths ``s`` (sorted; found from the
@@ -173,16 +478,12 @@ class Kinematics:
             rot, singular = _plan_rotaries(self, c_start, O, s)
             xyz = np.einsum("nij,nj->ni", self.rotation(rot), P) + self._offset(rot)
             return InverseResult(np.column_stack([xyz, rot]), singular)
-        i, j, kz = O[:, 0], O[:, 1], O[:, 2]
-        tilt = self.tilt_sign * np.arccos(np.clip(kz, -1.0, 1.0))
         sg = self.tilt_sign
-        if self.kind == "ac-table":
-            # O = (sinA sinC, -sinA cosC, cosA)
-            c = np.arctan2(sg * i, -sg * j)
-        else:
-            # O = (-sinB cosC, sinB sinC, cosB)
-            c = np.arctan2(sg * j, -sg * i)
-        singular = np.flatnonzero(np.abs(np.sin(tilt)) < np.sin(self.singular_tilt_rad))
+        # canonical frame: o = (sin c' sin τ, -cos c' sin τ, cos τ)
+        o = self.canon(O)
+        tau = sg * np.arccos(np.clip(o[:, 2], -1.0, 1.0))
+        c = self.spin_of(O, sg)
+        singular = np.flatnonzero(np.abs(np.sin(tau)) < np.sin(self.singular_tilt_rad))
         if singular.size:
             defined = np.ones(n, dtype=bool)
             defined[singular] = False
@@ -197,7 +498,7 @@ class Kinematics:
         c = np.unwrap(c)
         if c_start is not None:
             c = c + 2 * np.pi * np.round((c_start - c[0]) / (2 * np.pi))
-        rot = np.stack([tilt, c], axis=1)
+        rot = np.stack([tau + self.tilt_zero, c], axis=1)
         xyz = np.einsum("nij,nj->ni", self.rotation(rot), P) + self._offset(rot)
         return InverseResult(np.column_stack([xyz, rot]), singular)
 
@@ -210,21 +511,16 @@ class Kinematics:
             JP[:, np.arange(k), np.arange(k)] = 1.0
             return JP, np.zeros((n, 3, k))
         rot = q[:, 3:5]
-        t, c = rot[:, 0], self._spin(rot[:, 1])
-        R1, R3 = self._tilt_rot(t), _rz(c)
-        dR1, dR3 = self._dtilt_rot(t), _drz(c)
-        M = R1 @ R3
-        dM = (dR1 @ R3, self._dspin * (R1 @ dR3))
-        l1, _ = self.offsets_mm
-        d_off = (dR1[..., :, 2] * l1, np.zeros((n, 3)))
-        rel = q[:, :3] - self._offset(rot)
+        M, d, Mh = self.transforms(rot)
+        rel = q[:, :3] - d
         JP = np.zeros((n, 3, 5))
         JO = np.zeros((n, 3, 5))
         JP[:, :, :3] = np.transpose(M, (0, 2, 1))
-        for m in range(2):
-            JP[:, :, 3 + m] = (np.einsum("nji,nj->ni", dM[m], rel)
-                               - np.einsum("nji,nj->ni", M, d_off[m]))
-            JO[:, :, 3 + m] = dM[m][:, 2, :]
+        for m, (dTt, dTh) in enumerate(self.chain.dtransforms(rot)):
+            dM, dd, dMh = dTt[:, :3, :3], dTt[:, :3, 3] - dTh[:, :3, 3], dTh[:, :3, :3]
+            JP[:, :, 3 + m] = np.einsum("nji,nj->ni", dM, rel) - np.einsum("nji,nj->ni", M, dd)
+            JO[:, :, 3 + m] = (np.einsum("nji,nj->ni", dM, Mh[:, :, 2])
+                               + np.einsum("nji,nj->ni", M, dMh[:, :, 2]))
         return JP, JO
 
 
@@ -243,10 +539,66 @@ def _rot_jet(axis: str, t: np.ndarray) -> np.ndarray:
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
+def _axis_rot_jet(u: tuple, phi: np.ndarray) -> np.ndarray:
+    """Jet (4, n, 3, 3) of the rotation about the unit vector u by the angle jet phi (4, n)."""
+    from . import jets
+
+    el = _ELEMENTARY.get(tuple(float(v) for v in u))
+    if el is not None:
+        return _rot_jet(el[0], -phi if el[1] < 0 else phi)
+    K = _skew(u)
+    K2 = K @ K
+    out = jets.sin(phi)[..., None, None] * K - jets.cos(phi)[..., None, None] * K2
+    out[0] += np.eye(3) + K2
+    return out
+
+
 def _matmul_jet(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     from . import jets
 
     return jets.mul(A[..., :, :, None], B[..., None, :, :]).sum(axis=-2)
+
+
+def _matvec_jet(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    from . import jets
+
+    return jets.mul(A, v[..., None, :]).sum(axis=-1)
+
+
+def _chain_jet(kin: Kinematics, tilt: np.ndarray, spin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jets of M (4, n, 3, 3) and d (4, n, 3) from the jets of the tilt and spin readings (4, n)."""
+    chain = kin.chain
+    readings = (tilt, spin)
+
+    def rot(r):
+        th = readings[chain.column(r)]
+        phi = th.copy() if r.sign > 0 else -th
+        phi[0] = r.angle(th[0])
+        return _axis_rot_jet(r.direction, phi)
+
+    n = tilt.shape[1]
+    M = None
+    for r in chain.table:
+        R = rot(r)
+        M = R if M is None else _matmul_jet(M, R)
+    if M is None:
+        M = np.zeros((4, n, 3, 3))
+        M[0] = np.eye(3)
+    d = np.zeros((4, n, 3))
+    d[0] += np.asarray(chain.origin_mm, dtype=float)
+    # T_t at P = 0 less the head's lever h, each built from its innermost screw outward:
+    # y <- R (y - p) + p
+    for side, sgn in ((chain.table, 1.0), (chain.head, -1.0)):
+        y = np.zeros((4, n, 3))
+        for r in reversed(side):
+            p = chain.point(r)
+            if not p.any() and not y.any():
+                continue
+            y[0] -= p
+            y = _matvec_jet(rot(r), y)
+            y[0] += p
+        d = d + sgn * y
+    return M, d
 
 
 def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start=None,
@@ -255,7 +607,7 @@ def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start=None
 
     Values equal :meth:`Kinematics.inverse` (C unwrapped, held at the singularity); the
     derivatives follow exactly from the jets of P(s) and O(s). Where C is held its
-    derivatives are zero, as are the tilt's (the tool axis is vertical there); with a
+    derivatives are zero, as are the tilt's (the tool axis is on the spin axis there); with a
     :class:`BranchPlan` (``c_start``, arc lengths ``s``) the tilt follows from C and O, and
     its derivatives are exact there too (it passes through zero).
     """
@@ -272,42 +624,29 @@ def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start=None
         return P_jet[..., :k].copy(), inv.singular
     sg = kin.tilt_sign
     O = jets.normalize(O_jet)
-    # At a vertical tool axis the derivatives of arccos and atan2 blow up; those points are
-    # the singular ones, whose derivatives are set to zero below.
+    o = kin.canon(O)
+    lam = kin.frame.lam
+    # At the pole the derivatives of arccos and atan2 blow up; those points are the singular
+    # ones, whose derivatives are set to zero below.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if plan is not None:
             c, _ = _plan_c_jet(kin, plan, O, np.asarray(s, dtype=float))
             c[0] = inv.q[:, 4]
-            sc, cc = jets.sin(c), jets.cos(c)
-            if kin.kind == "ac-table":
-                proj = jets.mul(O[..., 0], sc) - jets.mul(O[..., 1], cc)
-            else:
-                proj = jets.mul(O[..., 1], sc) - jets.mul(O[..., 0], cc)
-            tilt = jets.atan2(proj, O[..., 2])
-            spin = -c if kin.kind == "ac-table" else c.copy()
-            spin[0] = np.pi - inv.q[:, 4] if kin.kind == "ac-table" else inv.q[:, 4]
+            a = c if lam > 0 else -c
+            proj = jets.mul(o[..., 0], jets.sin(a)) - jets.mul(o[..., 1], jets.cos(a))
+            tilt = jets.atan2(proj, o[..., 2])
         else:
-            tilt = sg * jets.arccos(O[..., 2])
-            if kin.kind == "ac-table":
-                c = jets.atan2(sg * O[..., 0], -sg * O[..., 1])
-                spin = -c
-                spin[0] = np.pi - inv.q[:, 4]
-            else:
-                c = jets.atan2(sg * O[..., 1], -sg * O[..., 0])
-                spin = c.copy()
-                spin[0] = inv.q[:, 4]
+            tilt = sg * jets.arccos(o[..., 2])
+            c = jets.atan2(sg * o[..., 0], -sg * o[..., 1])
+            if lam < 0:
+                c = -c
     tilt[0] = inv.q[:, 3]
     c[0] = inv.q[:, 4]
     if inv.singular.size and plan is None:
-        for arr in (tilt, c, spin):
+        for arr in (tilt, c):
             arr[1:, inv.singular] = 0.0
-    tilt_axis = "x" if kin.kind == "ac-table" else "y"
-    R1 = _rot_jet(tilt_axis, tilt)
-    M = _matmul_jet(R1, _rot_jet("z", spin))
-    xyz = jets.mul(M, P_jet[..., None, :]).sum(axis=-1)
-    l1, l2 = kin.offsets_mm
-    xyz = xyz + R1[..., :, 2] * l1
-    xyz[0, :, 2] += l2
+    M, d = _chain_jet(kin, tilt, c)
+    xyz = _matvec_jet(M, P_jet) + d
     q = np.concatenate([xyz, tilt[..., None], c[..., None]], axis=-1)
     return q, inv.singular
 
@@ -438,18 +777,12 @@ class BranchPlan:
 
 
 def _c_raw(kin: Kinematics, O: np.ndarray, sign: np.ndarray) -> np.ndarray:
-    if kin.kind == "ac-table":
-        return np.arctan2(sign * O[:, 0], -sign * O[:, 1])
-    return np.arctan2(sign * O[:, 1], -sign * O[:, 0])
+    return kin.spin_of(O, sign)
 
 
 def _tilt_from_c(kin: Kinematics, O: np.ndarray, c: np.ndarray) -> np.ndarray:
     """The tilt that, with this C, points the tool closest to O (exactly O where C is O's azimuth)."""
-    if kin.kind == "ac-table":
-        proj = O[:, 0] * np.sin(c) - O[:, 1] * np.cos(c)
-    else:
-        proj = -O[:, 0] * np.cos(c) + O[:, 1] * np.sin(c)
-    return np.arctan2(proj, O[:, 2])
+    return kin.tilt_from_spin(O, c)
 
 
 #: around a pole crossing C is blended into its pole value where the tilt is below this
@@ -462,14 +795,14 @@ def _plan_c_jet(kin: Kinematics, plan: BranchPlan, O: np.ndarray, s: np.ndarray
     indices where C is undefined (held)."""
     from . import jets
 
-    r = np.hypot(O[0, :, 0], O[0, :, 1])
+    o = kin.canon(O)
+    r = np.hypot(o[0, :, 0], o[0, :, 1])
     singular = r < np.sin(kin.singular_tilt_rad)
     sgn = plan.sign_eff(s)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        if kin.kind == "ac-table":
-            c = jets.atan2(sgn * O[..., 0], -sgn * O[..., 1])
-        else:
-            c = jets.atan2(sgn * O[..., 1], -sgn * O[..., 0])
+        c = jets.atan2(sgn * o[..., 0], -sgn * o[..., 1])
+        if kin.frame.lam < 0:
+            c = -c
     ref = np.interp(s, plan.s_tab, plan.c_tab)
     c[0] = np.where(singular, ref, c[0] + 2 * np.pi * np.round((ref - c[0]) / (2 * np.pi)))
     c[1:, singular] = 0.0
@@ -526,11 +859,12 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
     thr = np.sin(kin.singular_tilt_rad)
     fit = path.s_fit_mm if getattr(path, "s_fit_mm", None) is not None else path.s_cl_mm
     s = np.unique(np.concatenate([np.linspace(0.0, L, max(401, int(L * 20) + 1)), np.clip(fit, 0, L)]))
-    O = path.axis(s)
+    # the pole is the tool axis on the spin axis: measured in the canonical spin/tilt frame
+    O = kin.canon(path.axis(s))
     r = np.hypot(O[:, 0], O[:, 1])
 
     def r2(x):
-        o = path.axis(np.array([x]))[0]
+        o = kin.canon(path.axis(np.array([x])))[0]
         return o[0] ** 2 + o[1] ** 2
 
     # -- pole events: local minima of the tilt that reach the pole
@@ -539,7 +873,10 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
     # within |dr/ds| / 40 of the pole, so 0.05 leaves room for 2 rad/mm)
     mid, lo_n, hi_n = r[1:-1], r[:-2], r[2:]
     dip = (mid <= lo_n) & (mid <= hi_n) & ((mid < np.maximum(lo_n, hi_n)) | (mid < thr))
-    cand = np.flatnonzero(dip & (mid < 0.05)) + 1
+    # (only the pole itself, o_z > 0: the antipole, tool axis against the spin axis, is
+    # reachable only on ab-table at A = -90 deg, and a branch switch there would turn the
+    # tilt a full turn; there the spin rotary is held as at a touch)
+    cand = np.flatnonzero(dip & (mid < 0.05) & (O[1:-1, 2] > 0)) + 1
     poles = []
     for i in cand:
         sm, rm = s[i], r[i]
@@ -557,7 +894,7 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
         while True:
             lo, hi = max(sm - eta, 0.0), min(sm + eta, L)
             Ob = path.axis(np.array([lo, hi]))
-            rb = np.hypot(Ob[:, 0], Ob[:, 1])
+            rb = kin.pole_distance(Ob)
             if rb.min() > 100 * thr or eta > 0.05 * L:
                 break
             eta *= 2.0
@@ -576,7 +913,7 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
         if travel is None:
             return True
         sel = (s >= edges[j]) & (s <= edges[j + 1])
-        a = mu * tilt[sel]
+        a = mu * tilt[sel] + kin.tilt_zero
         return bool(np.all((a >= travel[0] - 1e-9) & (a <= travel[1] + 1e-9)))
 
     def solve(travel):
@@ -629,7 +966,7 @@ def plan_branches(kin: Kinematics, path, c_start: float | None = None, prefer: i
     for _ in range(40):
         Ot = path.axis(s_tab)
         c = _c_raw(kin, Ot, plan.sign_eff(s_tab))
-        held = np.hypot(Ot[:, 0], Ot[:, 1]) < thr
+        held = kin.pole_distance(Ot) < thr
         if held.all():
             c = np.zeros_like(c)
         elif held.any():

@@ -150,7 +150,7 @@ def fit_segments(tp: Toolpath, machine: Machine, smoothing_mm: float | None = No
             # a turn through a vertical tool axis at one of its CL points is two rotary moves:
             # C is held at the pole and the tilt changes sign there or not, whichever keeps C
             vertical = [i for i in range(sl.start + 1, sl.stop - 1)
-                        if math.hypot(tp.O[i, 0], tp.O[i, 1]) < kin.singular_tilt_rad]
+                        if kin.pole_distance(tp.O[i])[0] < kin.singular_tilt_rad]
             edges = [sl.start, *vertical, sl.stop - 1]
             for a, b in zip(edges[:-1], edges[1:]):
                 sub = slice(a, b + 1)

@@ -104,7 +104,7 @@ def _axes_samples(kin, P: np.ndarray, O: np.ndarray, c_start) -> np.ndarray:
     the digits there, which a third derivative would magnify), and the linear axes from it."""
     q = kin.inverse(np.broadcast_to(P, O.shape), O, c_start=c_start).q
     if kin.five_axis:
-        q[:, 3] = kin.tilt_sign * np.arctan2(np.hypot(O[:, 0], O[:, 1]), O[:, 2])
+        q[:, 3] = kin.tilt_of(O, kin.tilt_sign)
         rot = q[:, 3:5]
         q[:, :3] = np.einsum("nij,j->ni", kin.rotation(rot), P) + kin._offset(rot)
     return q

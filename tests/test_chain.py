@@ -1,0 +1,186 @@
+"""Kinematic chains: presets against closed forms written out here, round trips, Jacobians and
+path derivatives by finite differences, the ab-table's pole."""
+import math
+
+import numpy as np
+import pytest
+
+from feedopt.kinematics import PRESETS, Chain, Kinematics, Rotary, axes_jet, preset_chain
+from feedopt.path import fit_path
+
+
+def rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def ry(b):
+    c, s = np.cos(b), np.sin(b)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def rz(c_):
+    c, s = np.cos(c_), np.sin(c_)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def random_q(rng, n=200, tilt=(-1.5, 1.5)):
+    return np.c_[rng.uniform(-300, 300, (n, 3)), rng.uniform(*tilt, n), rng.uniform(-7, 7, n)]
+
+
+GEOMETRY = dict(rot_point_mm=(12.0, -30.0, 45.0), axis_offset_mm=(3.0, 20.0, -60.0), tool_length_mm=80.0)
+
+
+def kins():
+    out = []
+    for kind in PRESETS:
+        for geo in ({}, GEOMETRY):
+            for sg in (1, -1):
+                out.append(pytest.param(Kinematics(kind, chain=preset_chain(kind, **geo), tilt_sign=sg),
+                                        id=f"{kind}-{'pivots' if geo else 'zero'}-{sg:+d}"))
+    # a general chain: spin head about z, tilt head about a horizontal axis at 30 deg to X,
+    # pivots off the tool axis (exercises the Rodrigues path, no elementary rotation)
+    u = (math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0)
+    ch = Chain((Rotary("C", (0.0, 0.0, 1.0), (5.0, -4.0, 150.0), -1, "head", 0.3),
+                Rotary("A", u, (5.0, 6.0, 120.0), 1, "head")), tool_length_mm=25.0)
+    out.append(pytest.param(Kinematics("chain", chain=ch), id="chain-skew-head"))
+    return out
+
+
+def test_ac_and_bc_presets_are_modelmd_closed_forms():
+    # MODEL.md section 2 with offsets, written out independently of the chain
+    rng = np.random.default_rng(11)
+    L1, L2 = 70.0, 120.0
+    for kind, tilt_rot, spin in (("ac-table", rx, lambda c: np.pi - c), ("bc-table", ry, lambda c: c)):
+        kin = Kinematics(kind, (L1, L2))
+        q = random_q(rng)
+        P, O = kin.forward(q)
+        for (X, Y, Z, t, c), p, o in zip(q, P, O):
+            M = tilt_rot(t) @ rz(spin(c))
+            d = tilt_rot(t) @ [0, 0, L1] + [0, 0, L2]
+            assert np.abs(p - M.T @ ([X, Y, Z] - d)).max() < 1e-12
+            assert np.abs(o - M[2]).max() < 1e-12
+
+
+@pytest.mark.parametrize("kin", kins())
+def test_roundtrip_every_preset(kin):
+    rng = np.random.default_rng(5)
+    q = random_q(rng, tilt=(0.05 + kin.tilt_zero, 1.5 + kin.tilt_zero) if kin.tilt_sign > 0
+                 else (kin.tilt_zero - 1.5, kin.tilt_zero - 0.05))
+    P, O = kin.forward(q)            # reachable poses, then forward(inverse(pose)) = pose
+    q2 = kin.inverse(P, O).q
+    P2, O2 = kin.forward(q2)
+    assert np.abs(P2 - P).max() < 1e-9
+    assert np.abs(O2 - O).max() < 1e-9
+    # the branch asked for: the same readings back (spin modulo 2 pi)
+    assert np.abs(q2[:, :4] - q[:, :4]).max() < 1e-8
+    assert np.abs(np.angle(np.exp(1j * (q2[:, 4] - q[:, 4])))).max() < 1e-9
+    # the other branch reaches the same pose with the tilt mirrored about its pole reading
+    other = Kinematics(kin.kind, chain=kin.chain, tilt_sign=-kin.tilt_sign)
+    q3 = other.inverse(P, O).q
+    P3, O3 = kin.forward(q3)
+    assert np.abs(P3 - P).max() < 1e-9 and np.abs(O3 - O).max() < 1e-9
+    assert np.allclose(q3[:, 3] - kin.tilt_zero, -(q[:, 3] - kin.tilt_zero), atol=1e-9)
+
+
+def test_ac_head_by_hand():
+    # tool axis Rz(C) Rx(A) e_z; the tip hangs L below the pivot, the linear axes move the head
+    L, rp = 150.0, np.array([0.0, 0.0, 30.0])
+    kin = Kinematics("ac-head", chain=preset_chain("ac-head", rot_point_mm=rp, tool_length_mm=L))
+    rng = np.random.default_rng(7)
+    q = random_q(rng, 50)
+    P, O = kin.forward(q)
+    pivot = rp + [0, 0, L]           # from the tooltip at zero angles
+    for (X, Y, Z, A, C), p, o in zip(q, P, O):
+        R = rz(C) @ rx(A)
+        assert np.abs(o - R @ [0, 0, 1]).max() < 1e-12
+        assert np.abs(p - ([X, Y, Z] + pivot - R @ pivot)).max() < 1e-12
+        assert np.abs(o - [np.sin(A) * np.sin(C), -np.sin(A) * np.cos(C), np.cos(A)]).max() < 1e-12
+
+
+def test_b_head_c_table_by_hand():
+    # B in the head (pivot lever), C turns the part about a vertical axis through (ax, ay)
+    L, c_axis = 100.0, np.array([40.0, -25.0, 0.0])
+    kin = Kinematics("b-head-c-table",
+                     chain=preset_chain("b-head-c-table", axis_offset_mm=c_axis, tool_length_mm=L))
+    rng = np.random.default_rng(8)
+    q = random_q(rng, 50)
+    P, O = kin.forward(q)
+    lever = np.array([0, 0, L])
+    for (X, Y, Z, B, C), p, o in zip(q, P, O):
+        tip_machine = np.array([X, Y, Z]) + lever - ry(B) @ lever
+        # the part point under the tip, on the table turned by C about the line through c_axis
+        assert np.abs(p - (rz(C).T @ (tip_machine - c_axis) + c_axis)).max() < 1e-12
+        assert np.abs(o - rz(C).T @ ry(B) @ [0, 0, 1]).max() < 1e-12
+
+
+def test_ab_table_by_hand_and_its_pole():
+    # A trunnion about X carries B about Y; part -> machine M = Rx(A) Ry(B), tool along +Z
+    kin = Kinematics("ab-table", tilt_sign=-1)
+    rng = np.random.default_rng(9)
+    q = random_q(rng, 50)
+    P, O = kin.forward(q)
+    for (X, Y, Z, A, B), p, o in zip(q, P, O):
+        M = rx(A) @ ry(B)
+        assert np.abs(p - M.T @ [X, Y, Z]).max() < 1e-12
+        assert np.abs(o - M[2]).max() < 1e-12
+    # at the home position the tool is vertical and nothing is singular ...
+    r = kin.inverse(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))
+    assert r.singular.size == 0 and np.allclose(r.q[0, 3:], 0.0, atol=1e-15)
+    # ... the pole is the tool axis along B's axis (+Y in the part), at A = 90 deg, where B is
+    # held; A in [-90, 90] deg is the negative branch (tool axis angle from +Y is 90 deg - A)
+    t = np.radians(np.r_[np.linspace(30, 0, 7), np.linspace(5, 30, 6)])
+    az = np.r_[np.full(7, 0.2), np.full(6, 0.9)]
+    O = np.c_[np.sin(t) * np.sin(az), np.cos(t), np.sin(t) * np.cos(az)]
+    r = kin.inverse(np.zeros((13, 3)), O)
+    assert list(r.singular) == [6]
+    assert r.q[6, 3] == pytest.approx(np.pi / 2, abs=1e-12)
+    assert np.allclose(r.q[:6, 3], np.pi / 2 - t[:6]) and np.allclose(r.q[:6, 4], -0.2)
+    assert r.q[6, 4] == r.q[5, 4] and np.allclose(r.q[7:, 4], -0.9)
+
+
+@pytest.mark.parametrize("kin", kins())
+def test_jacobian_by_finite_differences(kin):
+    rng = np.random.default_rng(3)
+    q = random_q(rng, 20)
+    JP, JO = kin.jacobian(q)
+    h = 1e-6
+    for a in range(5):
+        dq = np.zeros(5)
+        dq[a] = h
+        (Pp, Op), (Pm, Om) = kin.forward(q + dq), kin.forward(q - dq)
+        assert np.abs((Pp - Pm) / (2 * h) - JP[:, :, a]).max() < 1e-5 * max(1, np.abs(JP[:, :, a]).max())
+        assert np.abs((Op - Om) / (2 * h) - JO[:, :, a]).max() < 1e-7
+
+
+@pytest.mark.parametrize("kin", kins())
+def test_axis_derivatives_along_path(kin):
+    # a path whose tool axis stays 20..50 deg off the spin axis (away from the pole)
+    th = np.linspace(0, 3, 40)
+    q = np.c_[30 * np.cos(th), 20 * np.sin(2 * th), 5 * th,
+              kin.tilt_sign * (0.35 + 0.25 * np.sin(th)) + kin.tilt_zero, 0.8 * th]
+    P, O = kin.forward(q)
+    path = fit_path(P, O, tol_mm=None)
+    s = np.linspace(1, path.length_mm - 1, 60)
+    h = 1e-3
+
+    def jet(s_):
+        return axes_jet(kin, path.position(s_), path.orientation(s_))[0]
+
+    J, Jp, Jm = jet(s), jet(s + h), jet(s - h)
+    assert np.abs(J[0] - kin.inverse(path.position(s)[0], path.orientation(s)[0]).q).max() < 1e-9
+    Pj, Oj = kin.forward(J[0])
+    assert np.abs(Pj - path.position(s)[0]).max() < 1e-9
+    for k in range(3):
+        fd = (Jp[k] - Jm[k]) / (2 * h)
+        assert np.abs(fd - J[k + 1]).max() < 1e-5 * max(1.0, np.abs(J[k + 1]).max())
+
+
+def test_non_orthogonal_chain_is_refused_for_the_inverse():
+    u = (0.0, math.sqrt(0.5), math.sqrt(0.5))   # a 45-degree nutating B
+    ch = Chain((Rotary("C", (0.0, 0.0, 1.0), side="table"), Rotary("B", u, side="head")))
+    kin = Kinematics("chain", chain=ch)
+    P, O = kin.forward(np.array([[1.0, 2.0, 3.0, 0.4, 0.2]]))   # forward works
+    assert np.isfinite(P).all() and abs(np.linalg.norm(O) - 1) < 1e-12
+    with pytest.raises(ValueError, match="perpendicular"):
+        kin.inverse(P, O)
