@@ -610,6 +610,8 @@ def validate(machine_file, as_json, quiet):
             "contour": {"position_mm": m.contour_position_mm, "orientation_rad": m.contour_orientation_rad,
                         "model": m.contour_model},
             "valid": True}
+    if m.kinematics.chain is not None:
+        info["chain"] = m.kinematics.chain.describe()
     if as_json:
         click.echo(dumps(info))
     if quiet:
@@ -621,6 +623,8 @@ def validate(machine_file, as_json, quiet):
             f"{m.servo_period_s * 1000:g} ms; contour limits {m.contour_position_mm * 1000:g} um"
             + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else "")
             + f" ({m.contour_model} model)")
+    for line in info.get("chain", ()):
+        c.print(f"  {line}", markup=False)
     t = Table()
     for col in ("axis", "vmax", "amax", "jmax", "K1 s", "K2 s^2", "K3 s^3", "bandwidth rad/s", "model"):
         t.add_column(col, justify="left" if col in ("axis", "model") else "right")

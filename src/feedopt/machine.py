@@ -14,15 +14,26 @@ import yaml
 
 from . import servo
 from .errors import FeedoptError, InputError
-from .kinematics import Kinematics
+from .kinematics import Chain, Kinematics, Rotary, preset_chain
 
 KINEMATICS_AXES = {
     "xyz": ("X", "Y", "Z"),
     "xy": ("X", "Y"),
     "ac-table": ("X", "Y", "Z", "A", "C"),
     "bc-table": ("X", "Y", "Z", "B", "C"),
+    "ab-table": ("X", "Y", "Z", "A", "B"),
+    "ac-head": ("X", "Y", "Z", "A", "C"),
+    "bc-head": ("X", "Y", "Z", "B", "C"),
+    "b-head-c-table": ("X", "Y", "Z", "B", "C"),
 }
+#: kinematics.type values: the above and ``chain`` (axes named by its rotaries)
+KINEMATICS_TYPES = (*KINEMATICS_AXES, "chain")
 _OFFSET_KEYS = {"ac-table": ("L_ac_z", "L_tya_z"), "bc-table": ("L_bc_z", "L_tyb_z")}
+#: the geometry keys every five-axis type accepts (LinuxCNC's rot-point, offset, tool-offset)
+_GEOMETRY_KEYS = ("rot_point_mm", "axis_offset_mm", "tool_length_mm")
+_KIN_KEYS = ("type", "L_ac_z", "L_tya_z", "L_bc_z", "L_tyb_z", "tilt_branch", "singular_tilt_rad",
+             *_GEOMETRY_KEYS, "rotaries")
+_ROTARY_KEYS = ("name", "side", "direction", "point_mm", "sign", "zero_deg")
 
 _TOP_KEYS = ("name", "description", "kinematics", "servo_period_s", "axes", "tangential", "contour")
 _AXIS_KEYS = ("plant", "pid", "closed_loop", "tracking", "limits", "travel_mm", "travel_deg")
@@ -248,18 +259,23 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
         kind, kin_node = kin_node, _LineDict({"type": kin_node})
         kin_node.lines, kin_node.line = {"type": doc.lines["kinematics"]}, doc.lines["kinematics"]
     else:
-        ctx.mapping(doc, "kinematics", "kinematics",
-                    ("type", "L_ac_z", "L_tya_z", "L_bc_z", "L_tyb_z", "tilt_branch",
-                     "singular_tilt_rad"), required=("type",))
+        ctx.mapping(doc, "kinematics", "kinematics", _KIN_KEYS, required=("type",))
         kind = kin_node["type"]
-    if not isinstance(kind, str) or kind not in KINEMATICS_AXES:
-        hint = difflib.get_close_matches(str(kind), list(KINEMATICS_AXES), n=1, cutoff=0.4)
+    if not isinstance(kind, str) or kind not in KINEMATICS_TYPES:
+        hint = difflib.get_close_matches(str(kind), list(KINEMATICS_TYPES), n=1, cutoff=0.4)
         ctx.fail(kin_node, "type", f"kinematics.type {kind!r} is not one of "
-                 f"{', '.join(KINEMATICS_AXES)}" + (f"; did you mean {hint[0]!r}?" if hint else ""))
+                 f"{', '.join(KINEMATICS_TYPES)}" + (f"; did you mean {hint[0]!r}?" if hint else ""))
     for k in kin_node:
         if k.startswith("L_") and k not in _OFFSET_KEYS.get(kind, ()):
             ctx.fail(kin_node, k, f"kinematics.{k} does not apply to {kind}"
                      + (f" (its offsets are {', '.join(_OFFSET_KEYS[kind])})" if kind in _OFFSET_KEYS else ""))
+        if kind in ("xy", "xyz") and k in (*_GEOMETRY_KEYS, "tilt_branch", "singular_tilt_rad", "rotaries"):
+            ctx.fail(kin_node, k, f"kinematics.{k} does not apply to {kind} (it has no rotary axes)")
+        if k == "rotaries" and kind != "chain":
+            ctx.fail(kin_node, k, f"kinematics.rotaries applies to type: chain; {kind} names its own rotaries")
+        if kind == "chain" and k in ("rot_point_mm", "axis_offset_mm"):
+            ctx.fail(kin_node, k, f"kinematics.{k} does not apply to type: chain "
+                     "(give each rotary its point_mm)")
     offsets = tuple(ctx.number(kin_node, k, "kinematics", positive=False) if k in kin_node else 0.0
                     for k in _OFFSET_KEYS.get(kind, ()))
     branch = kin_node.get("tilt_branch", None)
@@ -267,32 +283,49 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
         ctx.fail(kin_node, "tilt_branch", f"kinematics.tilt_branch must be auto, positive or negative, "
                  f"got {branch!r}")
     sing = ctx.number(kin_node, "singular_tilt_rad", "kinematics") if "singular_tilt_rad" in kin_node else 1e-5
+    chain = _parse_chain(ctx, kin_node, kind, offsets) if kind not in ("xy", "xyz") else None
+    kin0 = Kinematics(kind, offsets or (0.0, 0.0), chain=chain)
+    if chain is not None:
+        try:
+            kin0.frame
+        except ValueError as exc:
+            ctx.fail(kin_node, "rotaries", f"kinematics.rotaries: {exc}")
+    axis_names = kin0.axis_names
 
     period = ctx.number(doc, "servo_period_s", "")
     if period > 0.1:
         ctx.fail(doc, "servo_period_s", f"servo_period_s = {period:g} s is not a servo period "
                  "(it is in seconds: 1 kHz is 0.001)")
 
-    axes_node = ctx.mapping(doc, "axes", "axes", KINEMATICS_AXES[kind])
+    axes_node = ctx.mapping(doc, "axes", "axes", axis_names)
     axes = []
-    for name in KINEMATICS_AXES[kind]:
+    for name in axis_names:
         if name not in axes_node:
             ctx.fail(axes_node, None, f"axes: axis {name} is missing ({kind} machines need "
-                     f"{', '.join(KINEMATICS_AXES[kind])})")
+                     f"{', '.join(axis_names)})")
         axes.append(_parse_axis(ctx, axes_node, name, rotary=name in "ABC"))
 
-    # The branch (sign of the tilt axis A or B): `auto` (the default) prefers the positive sign
-    # (the negative one where the tilt travel has no positive side) and switches it per segment
-    # and at pole crossings where that keeps C continuous and the travel allows it
+    # The branch (the sign of the tool axis's angle from the spin axis; the sign of A or B on
+    # ac/bc tables and heads): `auto` (the default) prefers the branch holding the tilt's zero
+    # reading (the positive one where zero is the pole; ab-table: the negative one, A in
+    # [-90, 90] deg) unless the tilt travel has no side on it, and switches it per segment and
+    # at pole crossings where that keeps C continuous and the travel allows it
     # (kinematics.plan_branches); `positive` / `negative` fix it.
     tilt_sign, travel = 1, None
-    if kind in _OFFSET_KEYS:
-        tilt_axis = axes[3]
-        travel = tilt_axis.travel
-        if branch == "negative" or (branch in (None, "auto") and travel is not None and travel[1] <= 0):
+    if chain is not None:
+        tz = kin0.tilt_zero
+        travel = axes[3].travel
+        tilt_sign = -1 if tz > 0 else 1
+        if branch == "negative":
             tilt_sign = -1
+        elif branch == "positive":
+            tilt_sign = 1
+        elif travel is not None and travel[1] <= tz:
+            tilt_sign = -1
+        elif travel is not None and travel[0] >= tz:
+            tilt_sign = 1
     kin = Kinematics(kind, offsets or (0.0, 0.0), tilt_sign, sing, travel,
-                     branch in ("positive", "negative"))
+                     branch in ("positive", "negative"), chain)
 
     tan = ctx.mapping(doc, "tangential", "tangential", _LIMIT_KEYS, required=_LIMIT_KEYS)
     tangential = Limits(*(ctx.number(tan, k, "tangential") for k in _LIMIT_KEYS))
@@ -310,6 +343,66 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
     if problem:
         ctx.fail(con, "model", f"contour.model: {problem}")
     return replace(machine, contour_model=model)
+
+
+def _vector(ctx, node, key, where, unit=False) -> tuple[float, float, float]:
+    v = node[key]
+    if not isinstance(v, list) or len(v) != 3:
+        ctx.fail(node, key, f"{where}.{key}: expected a list of three numbers [x, y, z], got {v!r}")
+    out = []
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+            ctx.fail(node, key, f"{where}.{key}[{i}]: expected a finite number, got {x!r}")
+        out.append(float(x))
+    if unit:
+        n = math.sqrt(sum(x * x for x in out))
+        if n < 1e-9:
+            ctx.fail(node, key, f"{where}.{key}: a direction must not be zero")
+        out = [x / n for x in out]
+        # snap round-off so that [1, 0, 0] and the like stay exact
+        out = [float(round(x)) if abs(x - round(x)) < 1e-15 else x for x in out]
+    return tuple(out)
+
+
+def _parse_chain(ctx, kin_node, kind, offsets) -> Chain:
+    """The rotaries: a preset with the shared geometry keys, or an explicit ``type: chain`` list."""
+    where = "kinematics"
+    tool = ctx.number(kin_node, "tool_length_mm", where, positive=False) if "tool_length_mm" in kin_node else 0.0
+    if kind != "chain":
+        rp = _vector(ctx, kin_node, "rot_point_mm", where) if "rot_point_mm" in kin_node else (0.0, 0.0, 0.0)
+        ao = _vector(ctx, kin_node, "axis_offset_mm", where) if "axis_offset_mm" in kin_node else (0.0, 0.0, 0.0)
+        return preset_chain(kind, offsets or (0.0, 0.0), rp, ao, tool)
+    if "rotaries" not in kin_node:
+        ctx.fail(kin_node, None, "kinematics: type: chain needs 'rotaries', a list of two "
+                 "{name, side, direction, point_mm, sign, zero_deg}")
+    lst = kin_node["rotaries"]
+    if not isinstance(lst, list) or len(lst) != 2:
+        ctx.fail(kin_node, "rotaries", "kinematics.rotaries: expected a list of two rotaries "
+                 "(table ones from the machine base to the part, then head ones from the ram to the tool)")
+    rots = []
+    for i, node in enumerate(lst):
+        w = f"kinematics.rotaries[{i}]"
+        if not isinstance(node, dict):
+            ctx.fail(kin_node, "rotaries", f"{w}: expected a mapping of {', '.join(_ROTARY_KEYS)}")
+        ctx.mapping(node, None, w, _ROTARY_KEYS, required=("name", "side", "direction"))
+        name = node["name"]
+        if name not in ("A", "B", "C"):
+            ctx.fail(node, "name", f"{w}.name: expected A, B or C, got {name!r}")
+        if any(r.name == name for r in rots):
+            ctx.fail(node, "name", f"{w}.name: rotary {name} is listed twice")
+        side = node["side"]
+        if side not in ("table", "head"):
+            ctx.fail(node, "side", f"{w}.side: expected table or head, got {side!r}")
+        direction = _vector(ctx, node, "direction", w, unit=True)
+        point = _vector(ctx, node, "point_mm", w) if "point_mm" in node else (0.0, 0.0, 0.0)
+        sign = node.get("sign", 1)
+        if sign not in (1, -1) or isinstance(sign, bool):
+            ctx.fail(node, "sign", f"{w}.sign: expected 1 or -1, got {sign!r}")
+        zero = math.radians(ctx.number(node, "zero_deg", w, positive=False)) if "zero_deg" in node else 0.0
+        rots.append(Rotary(name, direction, point, int(sign), side, zero))
+    # chain order: the table side first (base to part), then the head side (ram to tool)
+    rots.sort(key=lambda r: 0 if r.side == "table" else 1)
+    return Chain(tuple(rots), tool)
 
 
 def contour_model_problem(machine: Machine, model: str) -> str | None:
