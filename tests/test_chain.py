@@ -184,3 +184,37 @@ def test_non_orthogonal_chain_is_refused_for_the_inverse():
     assert np.isfinite(P).all() and abs(np.linalg.norm(O) - 1) < 1e-12
     with pytest.raises(ValueError, match="perpendicular"):
         kin.inverse(P, O)
+
+
+@pytest.mark.parametrize("kind", ["ab-table", "ac-head", "bc-head", "b-head-c-table"])
+def test_pole_crossing_plan_on_new_presets(kind):
+    # the tool axis passes straight through the spin axis (the pole); the plan switches the
+    # tilt's sign there, so both rotaries stay continuous, as on the A-C table (MODEL.md)
+    from feedopt.kinematics import plan_branches
+
+    kin = Kinematics(kind, chain=preset_chain(kind, **GEOMETRY))
+    th = np.linspace(-0.4, 0.4, 31)
+    o = np.c_[np.sin(th) * np.cos(0.3), np.sin(th) * np.sin(0.3), np.cos(th)]
+    O = o @ kin.frame.E                       # canonical -> part frame (E is orthogonal)
+    assert np.abs(kin.pole_distance(O[15:16])).max() < 1e-12
+    P = np.c_[np.linspace(0, 20, 31), np.full(31, 5.0), np.zeros(31)]
+    path = fit_path(P, O, tol_mm=None)
+    plan = plan_branches(kin, path, orientation_tol_rad=1e-3)
+    assert len(plan.crossings) == 1 and not plan.crossings[0].flip
+    s = np.linspace(0.5, path.length_mm - 0.5, 301)
+    h = 1e-4
+
+    def jet(s_):
+        return axes_jet(kin, path.position(s_), path.orientation(s_), plan, s=s_)[0]
+
+    J, Jp, Jm = jet(s), jet(s + h), jet(s - h)
+    assert np.abs(np.diff(J[0][:, 3:], axis=0)).max() < 0.05            # no jump in either rotary
+    t = J[0][:, 3] - kin.tilt_zero
+    assert np.sign(t[0]) == -np.sign(t[-1])                              # the tilt changed sign
+    P2, O2 = kin.forward(J[0])
+    assert np.abs(P2 - path.position(s)[0]).max() < 1e-9
+    assert np.abs(O2 - path.orientation(s)[0]).max() < 1e-9
+    for k in range(2):
+        fd = (Jp[k] - Jm[k]) / (2 * h)
+        scale = np.abs(J[k + 1]).max(axis=0)
+        assert (np.abs(fd - J[k + 1]) <= 2e-3 * scale + 1e-6).all()
