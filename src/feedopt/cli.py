@@ -48,8 +48,23 @@ def _parse_ignore_words(ctx, param, value):
         raise click.BadParameter(str(exc).replace("--ignore-word ", "", 1)) from None
 
 
+def _parse_initial_motion(ctx, param, value):
+    from .io.gcode import check_initial_motion
+
+    try:
+        code = check_initial_motion(value)
+    except FeedoptError as exc:
+        raise click.BadParameter(str(exc).replace("--initial-motion ", "", 1)) from None
+    return None if code is None else ("G0" if code == 0 else "G1")
+
+
 def _reader_options(f):
-    """--start and --ignore-word: how the readers treat what a program leaves out or adds."""
+    """--start, --ignore-word and --initial-motion: how the readers treat what a program leaves
+    out or adds."""
+    f = click.option("--initial-motion", "initial_motion", default=None, metavar="G0|G1",
+                     callback=_parse_initial_motion,
+                     help="G-code: the control's power-on motion mode, for programs whose first "
+                          "blocks carry axis words before any G0/G1 (Fanuc powers on in G00).")(f)
     f = click.option("--ignore-word", "ignore_words", multiple=True, metavar="LETTER",
                      callback=_parse_ignore_words,
                      help="G-code: drop words of this address letter, with a warning, where they "
@@ -316,7 +331,7 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, as_json, quiet):
 @_input_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No warnings.")
-def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_json, quiet):
+def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, initial_motion, as_json, quiet):
     """Print path and machine facts: length, points, curvature, axis ranges, servo data.
 
     \b
@@ -327,7 +342,7 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
 
     try:
         tp, machine = load(input_path, machine_path, fmt=fmt, tcp=tcp, start_z_mm=start_z_mm,
-                           ignore_words=ignore_words)
+                           ignore_words=ignore_words, initial_motion=initial_motion)
         rep = inspect_report(tp, machine)
     except FeedoptError as exc:
         _fail(exc)
@@ -373,8 +388,8 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
               help="Analytic contour model of the optimised case (as for run).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, tracking_model,
-            contour_model, as_json, quiet):
+def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, initial_motion, png,
+            tracking_model, contour_model, as_json, quiet):
     """Compare uniform fast, uniform slow and optimised feeds on the servo simulation.
 
     Uniform fast runs at the programmed feed (or the tangential limit), uniform slow at the
@@ -394,7 +409,8 @@ def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, t
         res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp, tracking_model=tracking_model,
                                                                    contour_model=contour_model,
                                                                    start_z_mm=start_z_mm,
-                                                                   ignore_words=ignore_words))
+                                                                   ignore_words=ignore_words,
+                                                                   initial_motion=initial_motion))
     except FeedoptError as exc:
         _fail(exc)
     plotted = plot(res, Path(png)) if png else None

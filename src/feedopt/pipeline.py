@@ -46,11 +46,11 @@ class Segment:
 
 def load(input_path: str | Path, machine_path: str | Path, fmt: str | None = None,
          tcp: bool | None = None, start_z_mm: float | None = None,
-         ignore_words=()) -> tuple[Toolpath, Machine]:
+         ignore_words=(), initial_motion: str | None = None) -> tuple[Toolpath, Machine]:
     """Read the machine file, then the toolpath through that machine's kinematics."""
     machine = load_machine(machine_path)
     tp = read_toolpath(input_path, fmt=fmt, kinematics=machine.kinematics, tcp=tcp,
-                       start_z_mm=start_z_mm, ignore_words=ignore_words)
+                       start_z_mm=start_z_mm, ignore_words=ignore_words, initial_motion=initial_motion)
     check_compatible(tp, machine)
     return tp, machine
 
@@ -302,6 +302,9 @@ class RunOptions:
     #: address letters whose unknown or unused words are dropped (``--ignore-word``)
     start_z_mm: float | None = None
     ignore_words: tuple[str, ...] = ()
+    #: G-code: the control's power-on motion mode ("G0" or "G1", ``--initial-motion``) for axis
+    #: words before any G0/G1; None refuses them
+    initial_motion: str | None = None
     smoothing_mm: float | None = None
     corner_angle_deg: float = DEFAULT_CORNER_DEG
     nc: NcOptions = NcOptions()
@@ -454,7 +457,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     """Read, fit, schedule and block a toolpath; nothing is written."""
     t0 = time.perf_counter()
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp,
-                       start_z_mm=opts.start_z_mm, ignore_words=opts.ignore_words)
+                       start_z_mm=opts.start_z_mm, ignore_words=opts.ignore_words,
+                       initial_motion=opts.initial_motion)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
     segs = fit_segments(tp, machine, smoothing_mm=opts.smoothing_mm,
@@ -596,7 +600,11 @@ def content_hash(input_path: str | Path, machine_path: str | Path, opts: RunOpti
 def _options_dict(opts: RunOptions) -> dict:
     from dataclasses import asdict
 
-    return asdict(opts)
+    d = asdict(opts)
+    if d.get("initial_motion") is None:
+        # absent unless given, so summaries (and content hashes) from before the option stay valid
+        d.pop("initial_motion", None)
+    return d
 
 
 def _options_from(d: dict) -> RunOptions:

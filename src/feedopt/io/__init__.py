@@ -27,7 +27,7 @@ def detect_format(path: str | Path) -> str:
 
 def read_toolpath(path: str | Path, fmt: str | None = None, kinematics=None,
                   tcp: bool | None = None, start_z_mm: float | None = None,
-                  ignore_words=()) -> Toolpath:
+                  ignore_words=(), initial_motion: str | None = None) -> Toolpath:
     """Read a toolpath file.
 
     Parameters
@@ -40,6 +40,8 @@ def read_toolpath(path: str | Path, fmt: str | None = None, kinematics=None,
     start_z_mm : G-code that never programs Z, on an xy/xyz machine: its Z [mm] (default 0).
     ignore_words : G-code address letters whose unknown or unused words are dropped with a
         warning instead of refused (``--ignore-word``).
+    initial_motion : G-code: the control's power-on motion mode, ``"G0"`` or ``"G1"``, for axis
+        words before any G0/G1 (``--initial-motion``); None refuses them.
     """
     from .gcode import check_ignore_words
 
@@ -57,5 +59,5 @@ def read_toolpath(path: str | Path, fmt: str | None = None, kinematics=None,
         from .gcode import read_gcode
 
         return read_gcode(path, kinematics=kinematics, tcp=tcp, start_z_mm=start_z_mm,
-                          ignore_words=ignore_words)
+                          ignore_words=ignore_words, initial_motion=initial_motion)
     raise InputError(str(path), None, f"unknown toolpath format {fmt!r} (use csv, apt or gcode)")

@@ -398,7 +398,7 @@ class _Interpreter:
 
     def __init__(self, path: str, kinematics: Kinematics | None, tcp: bool | None,
                  chord_tol_mm: float, ignore: frozenset = frozenset(),
-                 start_z_mm: float | None = None):
+                 start_z_mm: float | None = None, initial_motion: int | None = None):
         self.path = path
         self.ignore = ignore
         self.start_z = start_z_mm
@@ -421,7 +421,9 @@ class _Interpreter:
         self.plane = 170
         self.inverse_time = False
         self.feed: float | None = None
-        self.motion: int | None = None
+        # the control's power-on motion mode (--initial-motion); None: axis words before the
+        # first G0/G1/G2/G3 are refused
+        self.motion: int | None = initial_motion
         self.motion_before_cycle: int | None = None
         self.cycle_initial: float | None = None
         self.cycle_r: float | None = None
@@ -537,7 +539,8 @@ class _Interpreter:
         elif axes:
             if self.motion is None:
                 raise self.error(b.line, "axis words without a motion mode (no G0/G1/G2/G3 "
-                                 "programmed yet)")
+                                 "programmed yet); if the control powers on in G0 or G1 (Fanuc: "
+                                 "G00 by default), give --initial-motion G0 or G1")
             self.linear(b)
         else:
             if b.has("IJKR"):
@@ -986,9 +989,23 @@ def check_ignore_words(letters) -> frozenset:
     return frozenset(out)
 
 
+#: --initial-motion values -> the modal motion code (G0 = 0, G1 = 10, as the interpreter keeps them)
+INITIAL_MOTIONS = {"G0": 0, "G00": 0, "G1": 10, "G01": 10}
+
+
+def check_initial_motion(value: str | None) -> int | None:
+    """The motion code of an ``--initial-motion`` value (G0/G00 or G1/G01), None for None."""
+    if value is None:
+        return None
+    code = INITIAL_MOTIONS.get(str(value).strip().upper())
+    if code is None:
+        raise FeedoptError(f"--initial-motion must be G0 or G1, not {value!r}")
+    return code
+
+
 def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool | None = None,
                chord_tol_mm: float = 0.001, start_z_mm: float | None = None,
-               ignore_words=()) -> Toolpath:
+               ignore_words=(), initial_motion: str | None = None) -> Toolpath:
     """Read an ISO/Fanuc/LinuxCNC G-code program.
 
     Parameters
@@ -1010,6 +1027,9 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
         Address letters (not N G M O F S T X Y Z A B C I J K R) whose words are dropped, with a
         warning, where they would be refused: unknown letters (E, U, ...), and P Q L H D words
         no code of their block uses.
+    initial_motion : ``"G0"`` or ``"G1"``, optional
+        The control's power-on motion mode, for programs whose first blocks carry axis words
+        before any G0/G1 (``N5G55X0.000Y0.00Z300.00``); None refuses such blocks.
 
     Returns
     -------
@@ -1028,9 +1048,10 @@ def read_gcode(path: str | Path, kinematics: Kinematics | None = None, tcp: bool
                                        and math.isfinite(start_z_mm)):
         raise FeedoptError(f"--start Z must be a finite number of mm, not {start_z_mm!r}")
     ignore = check_ignore_words(ignore_words)
+    motion0 = check_initial_motion(initial_motion)
     path_s = str(path)
     it = _Interpreter(path_s, kinematics, tcp, float(chord_tol_mm), ignore,
-                      None if start_z_mm is None else float(start_z_mm))
+                      None if start_z_mm is None else float(start_z_mm), motion0)
     seen_text = False
     tape: list[str | None] = [None, None]
     named = False  # a program name may only head the program
