@@ -3,6 +3,11 @@
 planar_corners.*: an open rounded-rectangle path with corner radii 2, 4, 6 and 10 mm (for
 configs/thesis-2axis.yaml). ac5_blade.*: a 5-axis sweep with a tilting, turning tool axis
 for configs/thesis-5axis-ac.yaml (G-code in machine axes through that machine's kinematics).
+ac5_hemisphere_head.*: a spiral over a 20 mm hemisphere, tool axis along the surface normal
+from vertical at the top to horizontal at the equator, for configs/demo-5axis-ac-head.yaml
+(G-code with C and A words of that head-head machine). bc5_cone_head_table.csv: a tilted-wall
+circle for configs/demo-5axis-bc-head-table.yaml. ab5_blade.csv: the blade sweep turned to
+suit configs/demo-5axis-ab-table.yaml.
 """
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "src"))
 
-from feedopt.kinematics import Kinematics  # noqa: E402
+from feedopt.kinematics import Kinematics, preset_chain  # noqa: E402
 
 W, H = 40.0, 25.0
 RADII = (2.0, 4.0, 6.0, 10.0)   # bottom-right, top-right, top-left, bottom-left
@@ -108,6 +113,56 @@ def write_blade():
     (HERE / "ac5_blade.apt").write_text("\n".join(apt) + "\n")
 
 
+def hemisphere_poses(n=241, radius=20.0, turns=2.0):
+    """Spiral on a hemisphere from its top to its equator; tool axis = outward surface normal."""
+    t = np.linspace(0.0, 1.0, n)
+    phi = 0.5 * np.pi * t                    # tool axis angle from vertical: 0 -> 90 deg
+    psi = 2.0 * np.pi * turns * t
+    O = np.c_[np.sin(phi) * np.cos(psi), np.sin(phi) * np.sin(psi), np.cos(phi)]
+    return radius * O, O
+
+
+def write_csv(name, P, O, feed=3000):
+    rows = ["x,y,z,i,j,k,feed_mm_min"] + [
+        f"{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{o[0]:.9f},{o[1]:.9f},{o[2]:.9f},{feed}" for p, o in zip(P, O)]
+    (HERE / name).write_text("\n".join(rows) + "\n")
+
+
+def write_hemisphere():
+    P, O = hemisphere_poses()
+    write_csv("ac5_hemisphere_head.csv", P, O)
+    # machine axes of configs/demo-5axis-ac-head.yaml: pivot 120 mm above the tip
+    kin = Kinematics("ac-head", chain=preset_chain("ac-head", tool_length_mm=120.0))
+    q = kin.inverse(P, O).q
+    g = ["%", "(ac5_hemisphere_head: spiral over a 20 mm hemisphere, tool axis from vertical to horizontal)",
+         "(machine axes X Y Z A C of configs/demo-5axis-ac-head.yaml, pivot 120 mm; made by samples/make_samples.py)",
+         "G21 G90 G94 G17", "T1 M6", "S12000 M3",
+         f"G0 X{q[0, 0]:.6f} Y{q[0, 1]:.6f} Z{q[0, 2] + 10:.6f} A{np.degrees(q[0, 3]):.6f} C{np.degrees(q[0, 4]):.6f}",
+         f"G0 Z{q[0, 2]:.6f}", "G1 F3000"]
+    for r in q[1:]:
+        g.append(f"X{r[0]:.6f} Y{r[1]:.6f} Z{r[2]:.6f} A{np.degrees(r[3]):.6f} C{np.degrees(r[4]):.6f}")
+    g += ["M5", "M30", "%"]
+    (HERE / "ac5_hemisphere_head.ngc").write_text("\n".join(g) + "\n")
+
+
+def write_cone():
+    # a circle of radius 25 mm stepping down 4 mm, the tool leaning 25-35 deg outwards
+    t = np.linspace(0.0, 1.0, 121)
+    psi = 2.0 * np.pi * t
+    beta = np.radians(30.0 + 5.0 * np.sin(2 * psi))
+    P = np.c_[25.0 * np.cos(psi), 25.0 * np.sin(psi), -4.0 * t]
+    O = np.c_[np.sin(beta) * np.cos(psi), np.sin(beta) * np.sin(psi), np.cos(beta)]
+    write_csv("bc5_cone_head_table.csv", P, O)
+
+
+def write_ab_blade():
+    P, O = blade_poses()
+    write_csv("ab5_blade.csv", P, O)
+
+
 if __name__ == "__main__":
     write_planar()
     write_blade()
+    write_hemisphere()
+    write_cone()
+    write_ab_blade()
