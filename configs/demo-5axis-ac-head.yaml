@@ -1,6 +1,6 @@
 # Five-axis head-head (fork head) machine: C turns the head about Z, A tilts the spindle
-# about X in the fork; the part stands still and X Y Z move the head (bridge / gantry mills,
-# LinuxCNC's 5axiskins). Tool axis O = Rz(C) Rx(A) e_z; see docs/kinematics.md.
+# about X in the fork; the part stands still and X Y Z move the head (bridge / gantry mills;
+# LinuxCNC's 5axiskins is the B-C variant). Tool axis O = Rz(C) Rx(A) e_z; docs/kinematics.md.
 # DEMONSTRATION machine: the geometry is made up and the servo loops, limits and contour
 # limits are copied from configs/thesis-5axis-ac.yaml (Okuda-Nesbit 2019, tables 4.1-4.3),
 # A's loop on the tilt axis and C's on the spin axis. It is not a real machine: use it to try

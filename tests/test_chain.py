@@ -218,3 +218,34 @@ def test_pole_crossing_plan_on_new_presets(kind):
         fd = (Jp[k] - Jm[k]) / (2 * h)
         scale = np.abs(J[k + 1]).max(axis=0)
         assert (np.abs(fd - J[k + 1]) <= 2e-3 * scale + 1e-6).all()
+
+
+def test_linuxcnc_5axiskins_is_a_bc_head_chain_with_b_reversed():
+    # 5axiskins.c: tip = joints + r(pivot, C, 180 - B) + (0, 0, pivot), r spherical to rect
+    Lp = 250.0
+    ch = Chain((Rotary("C", (0.0, 0.0, 1.0), side="head"), Rotary("B", (0.0, 1.0, 0.0), sign=-1, side="head")),
+               tool_length_mm=Lp)
+    kin = Kinematics("chain", chain=ch)
+    q = random_q(np.random.default_rng(12), 50)
+    P, _ = kin.forward(q)
+    for (X, Y, Z, B, C), p in zip(q, P):
+        t, ph = C, np.pi - B
+        r = Lp * np.array([np.sin(ph) * np.cos(t), np.sin(ph) * np.sin(t), np.cos(ph)])
+        assert np.abs(p - ([X, Y, Z] + r + [0, 0, Lp])).max() < 1e-9
+
+
+def test_docs_chain_example_loads():
+    import re
+    from pathlib import Path
+
+    from feedopt.machine import parse_machine
+
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "kinematics.md").read_text()
+    block = re.search(r"```yaml\n(kinematics:\n  type: chain\n.*?)```", doc, re.S).group(1)
+    base = (root / "configs" / "thesis-5axis-ac.yaml").read_text()
+    kin_block = base[base.index("kinematics:"):base.index("servo_period_s")]
+    text = base.replace(kin_block, block).replace("  A:\n", "  B:\n", 1)
+    m = parse_machine(text, "doc.yaml")
+    assert m.kinematics.axis_names == ("X", "Y", "Z", "B", "C")
+    assert [r.side for r in m.kinematics.chain.rotaries] == ["table", "head"]
