@@ -111,3 +111,15 @@ def test_initial_motion_reaches_run_and_its_summary(tmp_path):
                                     "--no-verify", "--schedule", "constant"])
     assert res.exit_code == 0, res.output
     assert "initial_motion" not in json.loads((out / "plain.summary.json").read_text())["options"]
+
+
+def test_verify_rereads_with_the_recorded_initial_motion(tmp_path):
+    f = tmp_path / "dense.nc"
+    f.write_text("N5G17G21G90X0.000Y0.00Z0.00\nN10X20.Y5.G1F1500\nN15X30.\nN20X30.Y20.\nN25M30\n")
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["run", str(f), "-m", str(XYZ_MACHINE), "-o", str(out), "-q",
+                                    "--initial-motion", "G0"])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(main, ["verify", str(out / "dense.summary.json"), "-q"])
+    # the program is read again as run read it (a refusal would be an error naming the option)
+    assert res.exit_code == 0 and "error" not in res.output, res.output
