@@ -249,3 +249,43 @@ def test_docs_chain_example_loads():
     m = parse_machine(text, "doc.yaml")
     assert m.kinematics.axis_names == ("X", "Y", "Z", "B", "C")
     assert [r.side for r in m.kinematics.chain.rotaries] == ["table", "head"]
+
+
+def test_bc_table_geometry_keys_are_linuxcnc_xyzbc_trt():
+    # LinuxCNC's xyzbc-trt inverse (trtfuncs.c, conventional-directions false: con = -1),
+    # written out: rot-point (xr, yr, zr), x-offset dx, z-offset dz plus the tool offset dt
+    xr, yr, zr, dx, dz0, dt = 12.0, -30.0, 45.0, 3.0, -60.0, 80.0
+    kin = Kinematics("bc-table", chain=preset_chain("bc-table", rot_point_mm=(xr, yr, zr),
+                                                    axis_offset_mm=(dx, 0.0, dz0), tool_length_mm=dt))
+    con, dz = -1.0, dz0 + dt
+    q = random_q(np.random.default_rng(13), 100)
+    P, _ = kin.forward(q)
+    for (X, Y, Z, b, c), (x, y, z) in zip(q, P):
+        dpx = -np.cos(b) * dx + con * np.sin(b) * dz + dx
+        dpz = -con * np.sin(b) * dx - np.cos(b) * dz + dz
+        J = [np.cos(c) * np.cos(b) * (x - xr) + con * np.sin(c) * np.cos(b) * (y - yr)
+             - con * np.sin(b) * (z - zr) + dpx + xr,
+             -con * np.sin(c) * (x - xr) + np.cos(c) * (y - yr) + yr,
+             con * np.cos(c) * np.sin(b) * (x - xr) + np.sin(c) * np.sin(b) * (y - yr)
+             + np.cos(b) * (z - zr) + dpz + zr]
+        assert np.abs(np.array(J) - [X, Y, Z]).max() < 1e-9
+
+
+def test_xyzac_trt_as_a_chain():
+    # LinuxCNC's xyzac-trt inverse (con = -1): the chain A table about X, C table about Z, both
+    # sign +1, C through the rot-point and A through rot-point + (0, dy, dz), tool offset on dz
+    xr, yr, zr, dy, dz0, dt = 5.0, 7.0, -20.0, 15.0, -40.0, 60.0
+    rp = np.array([xr, yr, zr])
+    ch = Chain((Rotary("A", (1.0, 0.0, 0.0), tuple(rp + [0, dy, dz0])),
+                Rotary("C", (0.0, 0.0, 1.0), tuple(rp))), tool_length_mm=dt)
+    kin = Kinematics("chain", chain=ch)
+    con, dz = -1.0, dz0 + dt
+    q = random_q(np.random.default_rng(14), 100)
+    P, _ = kin.forward(q)
+    for (X, Y, Z, a, c), (x, y, z) in zip(q, P):
+        J = [np.cos(c) * (x - xr) + con * np.sin(c) * (y - yr) + xr,
+             -con * np.sin(c) * np.cos(a) * (x - xr) + np.cos(c) * np.cos(a) * (y - yr)
+             + con * np.sin(a) * (z - zr) - np.cos(a) * dy - con * np.sin(a) * dz + dy + yr,
+             np.sin(c) * np.sin(a) * (x - xr) - con * np.cos(c) * np.sin(a) * (y - yr)
+             + np.cos(a) * (z - zr) + con * np.sin(a) * dy - np.cos(a) * dz + dz + zr]
+        assert np.abs(np.array(J) - [X, Y, Z]).max() < 1e-9
