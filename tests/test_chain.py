@@ -289,3 +289,26 @@ def test_xyzac_trt_as_a_chain():
              np.sin(c) * np.sin(a) * (x - xr) - con * np.cos(c) * np.sin(a) * (y - yr)
              + np.cos(a) * (z - zr) + con * np.sin(a) * dy - np.cos(a) * dz + dz + zr]
         assert np.abs(np.array(J) - [X, Y, Z]).max() < 1e-9
+
+
+@pytest.mark.parametrize("kind", ["ac-head", "ab-table"])
+def test_tilt_travel_picks_the_branch_and_forces_a_flip(kind):
+    # the tilt's travel only holds the negative side of the pole (readings below tilt_zero):
+    # the plan starts there and, at the crossing, turns the spin half a turn instead of switching
+    from feedopt.kinematics import plan_branches
+
+    base = Kinematics(kind)
+    tz = base.tilt_zero
+    kin = Kinematics(kind, tilt_sign=1, tilt_travel_rad=(tz - 1.5, tz + 1e-3))
+    th = np.linspace(-0.4, 0.4, 31)
+    o = np.c_[np.sin(th) * np.cos(0.3), np.sin(th) * np.sin(0.3), np.cos(th)]
+    O = o @ base.frame.E
+    P = np.c_[np.linspace(0, 20, 31), np.full(31, 5.0), np.zeros(31)]
+    path = fit_path(P, O, tol_mm=None)
+    plan = plan_branches(kin, path, orientation_tol_rad=1e-3)
+    assert plan.sign0 == -1 and plan.travel_ok
+    assert len(plan.crossings) == 1 and plan.crossings[0].flip
+    s = np.linspace(0.0, path.length_mm, 401)
+    q = kin.inverse(path.position(s)[0], path.orientation(s)[0], plan, s=s).q
+    assert (q[:, 3] <= tz + 1e-9).all()                           # inside the travel throughout
+    assert abs(abs(q[-1, 4] - q[0, 4]) - np.pi) < 0.2             # the spin turned about half a turn
