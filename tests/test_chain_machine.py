@@ -6,7 +6,7 @@ import pytest
 
 from feedopt.errors import InputError
 from feedopt.kinematics import Kinematics, preset_chain
-from feedopt.machine import load_machine, parse_machine
+from feedopt.machine import parse_machine
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 BASE = (CONFIGS / "thesis-5axis-ac.yaml").read_text()
