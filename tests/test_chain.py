@@ -312,3 +312,13 @@ def test_tilt_travel_picks_the_branch_and_forces_a_flip(kind):
     q = kin.inverse(path.position(s)[0], path.orientation(s)[0], plan, s=s).q
     assert (q[:, 3] <= tz + 1e-9).all()                           # inside the travel throughout
     assert abs(abs(q[-1, 4] - q[0, 4]) - np.pi) < 0.2             # the spin turned about half a turn
+
+
+@pytest.mark.parametrize("kin", kins())
+def test_fast_products_equal_the_homogeneous_transforms(kin):
+    rot = random_q(np.random.default_rng(15), 30)[:, 3:]
+    Tt, Th = kin.chain.homogeneous(rot)
+    Rt, tt, Rh, th = kin.chain.transforms(rot)
+    assert np.abs(Tt[:, :3, :3] - Rt).max() < 1e-13 and np.abs(Tt[:, :3, 3] - tt).max() < 1e-11
+    assert np.abs(Th[:, :3, :3] - Rh).max() < 1e-13 and np.abs(Th[:, :3, 3] - th).max() < 1e-11
+    assert np.allclose(Tt[:, 3], [0, 0, 0, 1]) and np.allclose(Th[:, 3], [0, 0, 0, 1])

@@ -183,29 +183,58 @@ class Chain:
         xi[:3, 3] = -K @ self.point(r)
         return r.sign * (xi @ self.screw(r, rot))
 
-    def _product(self, side, rot, origin, deriv_col=None):
+    def homogeneous(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Table transform T_t (part -> machine) and head transform T_h (tool -> ram), (n, 4, 4)
+        each, as products of :meth:`screw` (the reference form of :meth:`transforms`)."""
+        rot = np.atleast_2d(rot)
         n = rot.shape[0]
-        T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-        T[:, :3, 3] = origin
+        Tt = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        Tt[:, :3, 3] = self.origin_mm
+        for r in self.table:
+            Tt = Tt @ self.screw(r, rot)
+        Th = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        for r in self.head:
+            Th = Th @ self.screw(r, rot)
+        return Tt, Th
+
+    def _product(self, side, rot, origin, deriv_col=None):
+        """[[R, t], [0, h]] of a side's product of screws (or of its derivative by one reading
+        column), kept as rotation and translation: [[A, a], [0, g]] [[B, b], [0, k]] =
+        [[A B, A b + k a], [0, g k]]; a derivative factor is σ Ξ G = [[σ K R, σ K (t - p)], [0, 0]]."""
+        n = rot.shape[0]
+        R = None
+        t = np.broadcast_to(np.asarray(origin, dtype=float), (n, 3)).copy()
         hit = False
         for r in side:
+            Rk = _axis_rot(r.direction, r.angle(rot[:, self.column(r)]))
+            p = self.point(r)
+            tk = p - Rk @ p
+            hk = 1.0
             if deriv_col is not None and self.column(r) == deriv_col:
-                T, hit = T @ self.dscrew(r, rot), True
+                K = r.sign * _skew(r.direction)
+                Rk, tk, hk, hit = K @ Rk, (tk - p) @ K.T, 0.0, True
+            if R is None:
+                R, t = Rk, tk + hk * t
             else:
-                T = T @ self.screw(r, rot)
-        return T if deriv_col is None or hit else np.zeros((n, 4, 4))
+                t = np.einsum("nij,nj->ni", R, tk) + hk * t
+                R = R @ Rk
+        if R is None:
+            R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        if deriv_col is not None and not hit:
+            return np.zeros((n, 3, 3)), np.zeros((n, 3))
+        return R, t
 
-    def transforms(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Table transform T_t (part -> machine) and head transform T_h (tool -> ram), (n, 4, 4) each."""
+    def transforms(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Rotation and translation of T_t and of T_h: (R_t, t_t, R_h, t_h), (n, 3, 3) and (n, 3)."""
         rot = np.atleast_2d(rot)
-        return (self._product(self.table, rot, self.origin_mm),
-                self._product(self.head, rot, (0.0, 0.0, 0.0)))
+        return (*self._product(self.table, rot, self.origin_mm),
+                *self._product(self.head, rot, (0.0, 0.0, 0.0)))
 
-    def dtransforms(self, rot: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per reading column (tilt, spin): (dT_t/dθ, dT_h/dθ)."""
+    def dtransforms(self, rot: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        """Per reading column (tilt, spin): the derivatives (dR_t, dt_t, dR_h, dt_h) of :meth:`transforms`."""
         rot = np.atleast_2d(rot)
-        return [(self._product(self.table, rot, self.origin_mm, col),
-                 self._product(self.head, rot, (0.0, 0.0, 0.0), col)) for col in (0, 1)]
+        return [(*self._product(self.table, rot, self.origin_mm, col),
+                 *self._product(self.head, rot, (0.0, 0.0, 0.0), col)) for col in (0, 1)]
 
     def describe(self) -> list[str]:
         """One line per rotary in chain order (side, role, direction, pivot, sign), then the tool length."""
@@ -420,8 +449,8 @@ class Kinematics:
     # -- rotation and offset as functions of the rotary angles ---------------------------
     def transforms(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """M (n, 3, 3), d (n, 3) and the head's rotation M_h (n, 3, 3) at rotary readings ``rot`` (n, 2)."""
-        Tt, Th = self.chain.transforms(np.atleast_2d(rot))
-        return Tt[:, :3, :3], Tt[:, :3, 3] - Th[:, :3, 3], Th[:, :3, :3]
+        Rt, tt, Rh, th = self.chain.transforms(np.atleast_2d(rot))
+        return Rt, tt - th, Rh
 
     def rotation(self, rot: np.ndarray) -> np.ndarray:
         """M(θ), (n, 3, 3): part frame -> machine frame (the table's rotation), for ``rot`` (n, 2)."""
@@ -476,8 +505,8 @@ class Kinematics:
                 return replace(self, tilt_sign=sg).inverse(P, O, c_start)
             s = c_start.s_of(P, O) if s is None else np.asarray(s, dtype=float)
             rot, singular = _plan_rotaries(self, c_start, O, s)
-            xyz = np.einsum("nij,nj->ni", self.rotation(rot), P) + self._offset(rot)
-            return InverseResult(np.column_stack([xyz, rot]), singular)
+            M, d, _ = self.transforms(rot)
+            return InverseResult(np.column_stack([np.einsum("nij,nj->ni", M, P) + d, rot]), singular)
         sg = self.tilt_sign
         # canonical frame: o = (sin c' sin τ, -cos c' sin τ, cos τ)
         o = self.canon(O)
@@ -499,8 +528,8 @@ class Kinematics:
         if c_start is not None:
             c = c + 2 * np.pi * np.round((c_start - c[0]) / (2 * np.pi))
         rot = np.stack([tau + self.tilt_zero, c], axis=1)
-        xyz = np.einsum("nij,nj->ni", self.rotation(rot), P) + self._offset(rot)
-        return InverseResult(np.column_stack([xyz, rot]), singular)
+        M, d, _ = self.transforms(rot)
+        return InverseResult(np.column_stack([np.einsum("nij,nj->ni", M, P) + d, rot]), singular)
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Forward-kinematics Jacobians at q: dP/dq (n, 3, k) [mm per axis unit], dO/dq (n, 3, k)."""
@@ -516,8 +545,8 @@ class Kinematics:
         JP = np.zeros((n, 3, 5))
         JO = np.zeros((n, 3, 5))
         JP[:, :, :3] = np.transpose(M, (0, 2, 1))
-        for m, (dTt, dTh) in enumerate(self.chain.dtransforms(rot)):
-            dM, dd, dMh = dTt[:, :3, :3], dTt[:, :3, 3] - dTh[:, :3, 3], dTh[:, :3, :3]
+        for m, (dM, dtt, dMh, dth) in enumerate(self.chain.dtransforms(rot)):
+            dd = dtt - dth
             JP[:, :, 3 + m] = np.einsum("nji,nj->ni", dM, rel) - np.einsum("nji,nj->ni", M, dd)
             JO[:, :, 3 + m] = (np.einsum("nji,nj->ni", dM, Mh[:, :, 2])
                                + np.einsum("nji,nj->ni", M, dMh[:, :, 2]))
