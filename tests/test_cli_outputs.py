@@ -492,7 +492,7 @@ def test_run_says_the_end_overshoot_is_not_limited(planar_run, tmp_path):
 # -- 11: the model documentation is in the repository --------------------------------------------
 
 #: written on the kinematic-chains branch (docs/kinematics.md); linked from here before it merges
-PENDING_DOCS = {"docs/kinematics.md"}
+PENDING_DOCS: set = set()  # pages the README may name before they land
 
 
 def test_readme_and_help_link_only_inside_the_repository():
@@ -516,7 +516,7 @@ def test_readme_and_help_link_only_inside_the_repository():
     for anchor in re.findall(r"docs/model\.md#([^)]+)\)", readme):
         assert anchor in slugs, anchor
     for cmd in ([], ["run"], ["verify"], ["inspect"], ["compare"], ["batch"], ["validate"], ["identify"],
-                ["excite"]):
+                ["excite"], ["machine"], ["machine", "from-linuxcnc"]):
         r = invoke(*cmd, "--help")
         assert r.exit_code == 0 and "MODEL.md" not in r.stdout and "../shared" not in r.stdout, cmd
 

@@ -282,7 +282,8 @@ def test_ini_include_and_bad_lines(tmp_path):
 def test_xyzac_trt_limits_match_the_ini(tmp_path):
     draft = machine_from_linuxcnc(ini_file(tmp_path, XYZAC_TRT.format(dy=20, dz=10)))
     doc = yaml.safe_load(draft.text)
-    assert draft.kind == "ac-table" and doc["kinematics"]["type"] == "ac-table"
+    # LinuxCNC's senses of A and C: a chain (the thesis's ac-table reads C the other way)
+    assert draft.kind == "chain" and doc["kinematics"]["type"] == "chain"
     assert doc["servo_period_s"] == pytest.approx(1e-3, rel=1e-15)
     deg = math.pi / 180
     # [AXIS_L] and [JOINT_n], the tighter of both: Y's joint accelerates at 250, C's joint runs at 25
@@ -297,9 +298,10 @@ def test_xyzac_trt_limits_match_the_ini(tmp_path):
         assert node["plant"] == "FILL_ME" and node["pid"] == "FILL_ME"
     assert doc["tangential"] == {"vmax": 35, "amax": 400, "jmax": "FILL_ME"}
     # the geometry the INI's HALCMD lines set: sets on signals net-ed to the kinematics pins
-    assert doc["kinematics"]["axis_offset_mm"] == [0, 20, 10]
-    assert "rot_point_mm" not in doc["kinematics"]          # all zero: the default, written as a comment
-    assert "# rot_point_mm: [0, 0, 0]" in draft.text
+    # A's axis through rot-point + (0, y-offset, z-offset), C's through the rot-point
+    assert doc["kinematics"]["rotaries"] == [
+        {"name": "A", "side": "table", "direction": [1, 0, 0], "point_mm": [0, 20, 10]},
+        {"name": "C", "side": "table", "direction": [0, 0, 1], "point_mm": [0, 0, 0]}]
     assert any("motion.tooloffset.z" in w for w in draft.warnings)
     assert any("switchkins_postgui.hal" in w for w in draft.warnings)
     assert set(draft.placeholders) >= {"axes.X.plant", "axes.C.pid", "axes.A.limits.jmax", "tangential.jmax",
@@ -327,7 +329,7 @@ def test_all_options_give_a_machine_that_validates_and_runs(tmp_path):
     assert r.exit_code == 0, r.output
     assert "placeholder" not in r.stderr
     m = load_machine(out)
-    assert m.kinematics.kind == "ac-table" and m.servo_period_s == pytest.approx(1e-3)
+    assert m.kinematics.kind == "chain" and m.servo_period_s == pytest.approx(1e-3)
     ref = load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml")
     for a, b in zip(m.axes, ref.axes):
         assert np.allclose(a.num, b.num, rtol=1e-15) and np.allclose(a.den, b.den, rtol=1e-15)
@@ -340,18 +342,20 @@ def test_all_options_give_a_machine_that_validates_and_runs(tmp_path):
     assert (tmp_path / "run" / "ac5_blade.nc").is_file()
 
 
-def test_nonzero_geometry_validates_once_the_presets_know_their_keys(tmp_path):
-    # the shared kinematics contract's keys (rot_point_mm, axis_offset_mm, tool_length_mm) come
-    # with the chain presets of issue 15 item 1; before they are merged the loader refuses them
+def test_nonzero_geometry_loads_as_linuxcncs_chain(tmp_path):
+    # the written chain against LinuxCNC's xyzac-trt forward transform (trtfuncs.c with
+    # conventional directions off), written out: tip = R(A about X through the A pivot)
+    # R(C about Z through the rot-point) applied to the part point, as the joints see it
     draft = machine_from_linuxcnc(ini_file(tmp_path, XYZAC_TRT.format(dy=20, dz=10)), 0.1, 20, 1,
                                   str(identified_servo_file(tmp_path)))
-    try:
-        m = parse_machine(draft.text, "xyzac.yaml")
-    except InputError as exc:
-        if "axis_offset_mm" in exc.message:
-            pytest.skip("kinematics.axis_offset_mm is not known to this loader yet (issue 15 item 1)")
-        raise
-    assert m.kinematics.kind == "ac-table"
+    m = parse_machine(draft.text, "xyzac.yaml")
+    assert m.kinematics.kind == "chain" and m.kinematics.axis_names == ("X", "Y", "Z", "A", "C")
+    P = np.array([[10.0, -5.0, 3.0], [0.0, 25.0, -8.0]])
+    O = np.array([[0.0, 0.0, 1.0], [0.3, -0.2, 0.9]])
+    O = O / np.linalg.norm(O, axis=1, keepdims=True)
+    q = m.kinematics.inverse(P, O).q
+    P2, O2 = m.kinematics.forward(q)
+    assert np.abs(P2 - P).max() < 1e-9 and np.abs(O2 - O).max() < 1e-12
 
 
 # -- xyzab-tdr (inch) ------------------------------------------------------------------------
@@ -416,7 +420,7 @@ def test_axis_sections_missing(tmp_path):
     text = XYZAC_TRT.format(dy=0, dz=0)
     a = text.index("[AXIS_C]")
     text = text[:a] + text[text.index("[JOINT_0]"):text.index("[JOINT_4]")]
-    with pytest.raises(InputError, match=r"axis C of ac-table: neither \[AXIS_C\] nor \[JOINT_4\]"):
+    with pytest.raises(InputError, match=r"axis C of xyzac-trt-kins: neither \[AXIS_C\] nor \[JOINT_4\]"):
         machine_from_linuxcnc(ini_file(tmp_path, text))
 
 
@@ -437,7 +441,7 @@ def test_servo_from_must_be_a_valid_machine_file(tmp_path):
 def test_stdout_without_output_option(tmp_path):
     r = invoke("machine", "from-linuxcnc", ini_file(tmp_path, XYZAC_TRT.format(dy=0, dz=0)), "-q")
     assert r.exit_code == 0 and r.stderr == ""
-    assert yaml.safe_load(r.stdout)["kinematics"]["type"] == "ac-table"
+    assert yaml.safe_load(r.stdout)["kinematics"]["type"] == "chain"
 
 
 # -- the loader's placeholder refusal ----------------------------------------------------------
@@ -528,10 +532,12 @@ MAX_LIMIT = 500
 
 
 def test_bridgemill_5axiskins_head_head(tmp_path):
-    # bc-head arrives with issue 15 item 1: the content is checked, not loaded
     draft = machine_from_linuxcnc(ini_file(tmp_path, BRIDGEMILL))
     doc = yaml.safe_load(draft.text)
-    assert draft.kind == "bc-head" and list(doc["axes"]) == ["X", "Y", "Z", "B", "C"]
+    assert draft.kind == "chain" and list(doc["axes"]) == ["X", "Y", "Z", "B", "C"]
+    # 5axiskins turns the tool by 180 deg - B: bc-head's chain with B reversed
+    assert [r["name"] for r in doc["kinematics"]["rotaries"]] == ["C", "B"]
+    assert doc["kinematics"]["rotaries"][1]["sign"] == -1
     # LinuxCNC's 5axiskins pivot length when nothing in the INI sets it
     assert doc["kinematics"]["tool_length_mm"] == 250
     assert "pivot-length not set in the INI: LinuxCNC's default 250" in draft.text

@@ -236,7 +236,7 @@ class AxisLimit(Constraint):
 
 
 class ContourError(Constraint):
-    r"""Predicted contour error (MODEL.md section 4), position or orientation.
+    r"""Predicted contour error (docs/model.md section 6), position or orientation.
 
     Position: :math:`ε_p = |(I - t t^T) J_P e|`; orientation: the part of
     :math:`J_O e` orthogonal to the direction the tool axis turns.
@@ -278,7 +278,7 @@ class ContourError(Constraint):
 
 
 class TwoAxisContourError(Constraint):
-    r"""Dong's two-axis contour model (thesis chapter 3; MODEL.md section 4), for xy/xyz machines.
+    r"""Dong's two-axis contour model (thesis chapter 3; docs/model.md section 6), for xy/xyz machines.
 
     Every point is taken as a steady circle of radius :math:`R = 1/\kappa` run at
     :math:`\omega = f \kappa`; each axis draws its share of the circle with gain

@@ -269,7 +269,7 @@ class TrackingFit:
 
 def fit_tracking(t_s: np.ndarray, r: np.ndarray, y: np.ndarray, window: int | None = None,
                  polyorder: int = SAVGOL_ORDER) -> TrackingFit:
-    r"""Fit the tracking series of MODEL.md section 3 to a log by least squares.
+    r"""Fit the tracking series of docs/model.md section 4 to a log by least squares.
 
     .. math::
 
@@ -952,7 +952,7 @@ def band_fitted_machine(machine, period_s: float = 1e-3, rest_s: float = 1.0):
     ``period_s`` and :func:`fit_tracking` fits :math:`e = K_1 \dot r + K_2 \ddot r + K_3 \dddot r`
     to it: what ``feedopt excite`` + ``feedopt identify`` would give on a machine that
     behaves as its file says. The Maclaurin series of G converges only below the loops' slow
-    pole (MODEL.md section 3); the fitted series predicts the error of other trajectories
+    pole (docs/model.md section 4); the fitted series predicts the error of other trajectories
     several times better (``benchmarks/identify.py``).
     """
     from dataclasses import replace

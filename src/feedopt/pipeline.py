@@ -46,11 +46,11 @@ class Segment:
 
 def load(input_path: str | Path, machine_path: str | Path, fmt: str | None = None,
          tcp: bool | None = None, start_z_mm: float | None = None,
-         ignore_words=()) -> tuple[Toolpath, Machine]:
+         ignore_words=(), initial_motion: str | None = None) -> tuple[Toolpath, Machine]:
     """Read the machine file, then the toolpath through that machine's kinematics."""
     machine = load_machine(machine_path)
     tp = read_toolpath(input_path, fmt=fmt, kinematics=machine.kinematics, tcp=tcp,
-                       start_z_mm=start_z_mm, ignore_words=ignore_words)
+                       start_z_mm=start_z_mm, ignore_words=ignore_words, initial_motion=initial_motion)
     check_compatible(tp, machine)
     return tp, machine
 
@@ -150,7 +150,7 @@ def fit_segments(tp: Toolpath, machine: Machine, smoothing_mm: float | None = No
             # a turn through a vertical tool axis at one of its CL points is two rotary moves:
             # C is held at the pole and the tilt changes sign there or not, whichever keeps C
             vertical = [i for i in range(sl.start + 1, sl.stop - 1)
-                        if math.hypot(tp.O[i, 0], tp.O[i, 1]) < kin.singular_tilt_rad]
+                        if kin.pole_distance(tp.O[i])[0] < kin.singular_tilt_rad]
             edges = [sl.start, *vertical, sl.stop - 1]
             for a, b in zip(edges[:-1], edges[1:]):
                 sub = slice(a, b + 1)
@@ -303,6 +303,9 @@ class RunOptions:
     #: address letters whose unknown or unused words are dropped (``--ignore-word``)
     start_z_mm: float | None = None
     ignore_words: tuple[str, ...] = ()
+    #: G-code: the control's power-on motion mode ("G0" or "G1", ``--initial-motion``) for axis
+    #: words before any G0/G1; None refuses them
+    initial_motion: str | None = None
     smoothing_mm: float | None = None
     corner_angle_deg: float = DEFAULT_CORNER_DEG
     nc: NcOptions = NcOptions()
@@ -320,7 +323,7 @@ class RunOptions:
     verify_rounds: int = 6
     end_overshoot_limit_mm: float | None = None
     #: "response": each loop's own response along the time law (response.py); "series" (or
-    #: "maclaurin"): K1..K3 from the series of each G(s) at s = 0 (MODEL.md); "fitted": K1..K3
+    #: "maclaurin"): K1..K3 from the series of each G(s) at s = 0 (docs/model.md section 5); "fitted": K1..K3
     #: fitted over the band of an excitation simulated through G(s) (identify.band_fitted_machine)
     tracking_model: str = "response"
     #: analytic contour model: None keeps the machine file's ``contour.model``; "series"
@@ -502,7 +505,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     t0 = time.perf_counter()
     note(f"reading {input_path}")
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp,
-                       start_z_mm=opts.start_z_mm, ignore_words=opts.ignore_words)
+                       start_z_mm=opts.start_z_mm, ignore_words=opts.ignore_words,
+                       initial_motion=opts.initial_motion)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
     note(f"fitting splines to {len(tp)} points")
@@ -663,6 +667,9 @@ def _options_dict(opts: RunOptions) -> dict:
 
     d = asdict(opts)
     d.pop("jobs", None)  # how many workers ran it changes nothing written
+    if d.get("initial_motion") is None:
+        # absent unless given, so summaries (and content hashes) from before the option stay valid
+        d.pop("initial_motion", None)
     return d
 
 

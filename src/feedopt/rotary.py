@@ -4,7 +4,7 @@ Such a move has no tooltip arc length, so it is timed in the tool-axis angle θ 
 the great circle between two orientations, or through the CL points' orientations (a quintic
 through the unit vectors at their cumulative angles) when several consecutive points turn
 about the same tip. The machine axes q(θ) come from the inverse kinematics at the still tip,
-with dq/dθ, d²q/dθ², d³q/dθ³ from the same jets as q(s) (MODEL.md section 1 with s -> θ):
+with dq/dθ, d²q/dθ², d³q/dθ³ from the same jets as q(s) (docs/model.md section 3 with s -> θ):
 
     q̇ = q' θ̇,  q̈ = q'' θ̇² + q' θ̈,  q⃛ = q''' θ̇³ + 3 q'' θ̇ θ̈ + q' θ⃛.
 
@@ -104,7 +104,7 @@ def _axes_samples(kin, P: np.ndarray, O: np.ndarray, c_start) -> np.ndarray:
     the digits there, which a third derivative would magnify), and the linear axes from it."""
     q = kin.inverse(np.broadcast_to(P, O.shape), O, c_start=c_start).q
     if kin.five_axis:
-        q[:, 3] = kin.tilt_sign * np.arctan2(np.hypot(O[:, 0], O[:, 1]), O[:, 2])
+        q[:, 3] = kin.tilt_of(O, kin.tilt_sign)
         rot = q[:, 3:5]
         q[:, :3] = np.einsum("nij,j->ni", kin.rotation(rot), P) + kin._offset(rot)
     return q

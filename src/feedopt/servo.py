@@ -1,7 +1,7 @@
 r"""Axis servo models: closed-loop transfer function, tracking-error coefficients, bandwidth.
 
 PID position loop with velocity and acceleration feed-forward on a current-amplified motor
-driving an inertia with viscous damping (MODEL.md section 3), with :math:`K = K_a K_t r_g` and
+driving an inertia with viscous damping (docs/model.md section 4), with :math:`K = K_a K_t r_g` and
 :math:`u = \mathrm{PID}(e) + K_{vff} \dot r + K_{aff} \ddot r`:
 
 .. math::
@@ -21,7 +21,7 @@ from scipy import optimize
 def pid_closed_loop(Ka: float, Kt: float, rg: float, J: float, B: float,
                     Kp: float, Ki: float, Kd: float, Kvff: float = 0.0,
                     Kaff: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    r"""Numerator and denominator of G(s) = Y(s)/R(s) for the PID loop of MODEL.md section 3,
+    r"""Numerator and denominator of G(s) = Y(s)/R(s) for the PID loop of docs/model.md section 4,
     with velocity and acceleration feed-forward of the reference (LinuxCNC's FF1 and FF2).
 
     The plant :math:`J \ddot y + B \dot y = K u` under

@@ -3,7 +3,7 @@ and the guarantee loop that repairs a schedule where the simulation breaks a lim
 
 The figures reported are the simulation's (true contour errors, drive signals of the sampled
 commands), and the free time: the share of cycle time in which no limit is within
-FREE_MARGIN of binding (MODEL.md section 5), near 0 for a time-optimal schedule.
+FREE_MARGIN of binding (docs/model.md section 8), near 0 for a time-optimal schedule.
 """
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ from .common import TRACKING_MODELS, _column, _fail, _input_options, _out, _tabl
 @_input_options
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No warnings.")
-def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_json, quiet):
+def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, initial_motion, as_json, quiet):
     """Print path and machine facts: length, points, curvature, axis ranges, servo data.
 
     \b
@@ -25,7 +25,7 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
 
     try:
         tp, machine = load(input_path, machine_path, fmt=fmt, tcp=tcp, start_z_mm=start_z_mm,
-                           ignore_words=ignore_words)
+                           ignore_words=ignore_words, initial_motion=initial_motion)
         rep = inspect_report(tp, machine)
     except FeedoptError as exc:
         _fail(exc)
@@ -76,7 +76,7 @@ def inspect(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, as_jso
               help="Analytic contour model of the optimised case (as for run).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
-def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, tracking_model,
+def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, initial_motion, png, tracking_model,
             contour_model, as_json, quiet):
     """Compare uniform fast, uniform slow and optimised feeds on the servo simulation.
 
@@ -97,7 +97,7 @@ def compare(input_path, machine_path, fmt, tcp, start_z_mm, ignore_words, png, t
         res = run_compare(input_path, machine_path, RunOptions(fmt=fmt, tcp=tcp, tracking_model=tracking_model,
                                                                    contour_model=contour_model,
                                                                    start_z_mm=start_z_mm,
-                                                                   ignore_words=ignore_words))
+                                                                   ignore_words=ignore_words, initial_motion=initial_motion))
     except FeedoptError as exc:
         _fail(exc)
     plotted = plot(res, Path(png)) if png else None

@@ -46,8 +46,23 @@ def _parse_ignore_words(ctx, param, value):
         raise click.BadParameter(str(exc).replace("--ignore-word ", "", 1)) from None
 
 
+def _parse_initial_motion(ctx, param, value):
+    from ..io.gcode import check_initial_motion
+
+    try:
+        code = check_initial_motion(value)
+    except FeedoptError as exc:
+        raise click.BadParameter(str(exc).replace("--initial-motion ", "", 1)) from None
+    return None if code is None else ("G0" if code == 0 else "G1")
+
+
 def _reader_options(f):
-    """--start and --ignore-word: how the readers treat what a program leaves out or adds."""
+    """--start, --ignore-word and --initial-motion: how the readers treat what a program leaves
+    out or adds."""
+    f = click.option("--initial-motion", "initial_motion", default=None, metavar="G0|G1",
+                     callback=_parse_initial_motion,
+                     help="G-code: the control's power-on motion mode, for programs whose first "
+                          "blocks carry axis words before any G0/G1 (Fanuc powers on in G00).")(f)
     f = click.option("--ignore-word", "ignore_words", multiple=True, metavar="LETTER",
                      callback=_parse_ignore_words,
                      help="G-code: drop words of this address letter, with a warning, where they "

@@ -50,6 +50,8 @@ def validate(machine_file, as_json, quiet):
             "contour": {"position_mm": m.contour_position_mm, "orientation_rad": m.contour_orientation_rad,
                         "model": m.contour_model},
             "warnings": list(m.warnings), "valid": True}
+    if m.kinematics.chain is not None:
+        info["chain"] = m.kinematics.chain.describe()
     _warn(m.warnings, quiet)
     if as_json:
         click.echo(dumps(info))
@@ -60,6 +62,8 @@ def validate(machine_file, as_json, quiet):
             f"{m.servo_period_s * 1000:g} ms; contour limits {m.contour_position_mm * 1000:g} um"
             + (f", {m.contour_orientation_rad * 1000:g} mrad" if math.isfinite(m.contour_orientation_rad) else "")
             + f" ({m.contour_model} model)")
+    for line in info.get("chain", ()):
+        c.print(f"  {line}", markup=False)
     from rich.markup import escape
 
     # two tables, so that each fits 80 columns: the drive limits, and the servo model

@@ -236,13 +236,16 @@ _TRT = (("rot_point_mm", 0, "x-rot-point", 0.0), ("rot_point_mm", 1, "y-rot-poin
         ("axis_offset_mm", 1, "y-offset", 0.0), ("axis_offset_mm", 2, "z-offset", 0.0),
         ("tool_length_mm", None, "tool-offset", 0.0))
 KINS_MODULES = {
-    "xyzac-trt-kins": KinsModule("ac-table", "XYZAC", _TRT,
+    # (the thesis's ac-table reads C the other way round and 180 deg off: a chain with both
+    # senses as LinuxCNC's module has them, docs/kinematics.md)
+    "xyzac-trt-kins": KinsModule("chain", "XYZAC", _TRT,
                                  "A tilts the table about X, C turns on it (LinuxCNC's xyzac-trt-kins)"),
     "xyzbc-trt-kins": KinsModule("bc-table", "XYZBC", _TRT,
                                  "B tilts the table about Y, C turns on it (LinuxCNC's xyzbc-trt-kins)"),
     "xyzab-tdr-kins": KinsModule("ab-table", "XYZAB", _TRT[:6] + (("tool_length_mm", None, "tool-offset-z", 0.0),),
                                  "A and B, a dual rotary table (LinuxCNC's xyzab_tdr_kins)"),
-    "5axiskins": KinsModule("bc-head", "XYZBCW", (("tool_length_mm", None, "pivot-length", 250.0),),
+    # (5axiskins turns the tool by 180 deg - B: a bc-head chain with B reversed)
+    "5axiskins": KinsModule("chain", "XYZBCW", (("tool_length_mm", None, "pivot-length", 250.0),),
                             "a head-head bridge mill: C then B in the head (LinuxCNC's 5axiskins); "
                             "tool_length_mm is the pivot length, spindle nose to the B axis"),
     "maxkins": KinsModule("b-head-c-table", "XYZABCUVW", (("tool_length_mm", None, "pivot-length", 0.666),),
@@ -444,8 +447,38 @@ class _Context:
         return self.placeholder(key), "jmax: LinuxCNC holds none"
 
 
+def _chain_lines(cx: _Context, module: str, groups: dict) -> list[str]:
+    """``type: chain`` rotaries of the modules no preset reads in LinuxCNC's own senses."""
+    vec = {key: [0.0, 0.0, 0.0] for key in ("rot_point_mm", "axis_offset_mm")}
+    tool, why_tool = 0.0, "tool-offset"
+    for key, items in groups.items():
+        for idx, value, why, driver in items:
+            if key == "tool_length_mm":
+                tool, why_tool = value, why
+                if driver:
+                    cx.warnings.append(f"{cx.src}: the {module} tool length comes from {driver} at run time "
+                                       "(the tool table); the machine file has tool_length_mm 0: set it to "
+                                       "the program's tool if the CL data are tool tips")
+            else:
+                vec[key][idx] = value
+    rp, off = vec["rot_point_mm"], vec["axis_offset_mm"]
+
+    def v(x):
+        return "[" + ", ".join(_num(c) for c in x) + "]"
+
+    if _module_key(module) == "xyzac-trt-kins":
+        rows = [f"    - {{name: A, side: table, direction: [1, 0, 0], point_mm: {v([rp[0], rp[1] + off[1], rp[2] + off[2]])}}}"
+                "   # rot-point + (0, y-offset, z-offset)",
+                f"    - {{name: C, side: table, direction: [0, 0, 1], point_mm: {v(rp)}}}   # rot-point"]
+    else:  # 5axiskins: C then B in the head, the tool at 180 deg - B
+        rows = ["    - {name: C, side: head, direction: [0, 0, 1], point_mm: [0, 0, 0]}",
+                "    - {name: B, side: head, direction: [0, 1, 0], point_mm: [0, 0, 0], sign: -1}"
+                "   # 5axiskins turns the tool by 180 deg - B"]
+    return [f"  tool_length_mm: {_num(tool)}   # mm; {why_tool}", "  rotaries:"] + rows
+
+
 #: the machine axes of each kinematics type
-_TYPE_AXES = {"ac-table": "XYZAC", "bc-table": "XYZBC", "ab-table": "XYZAB", "bc-head": "XYZBC",
+_TYPE_AXES = {"chain": None, "ac-table": "XYZAC", "bc-table": "XYZBC", "ab-table": "XYZAB", "bc-head": "XYZBC",
               "b-head-c-table": "XYZBC", "xyz": "XYZ", "xy": "XY"}
 
 
@@ -474,6 +507,8 @@ def _kinematics_lines(cx: _Context, kind: str, module: str, letters: str, info: 
     groups: dict = {}
     for (key, idx), (value, why, driver) in _hal_params(cx.ini, module, info, cx.warnings).items():
         groups.setdefault(key, []).append((idx, value * cx.mm, why, driver))
+    if kind == "chain":
+        return L + _chain_lines(cx, module, groups)
     for key, items in groups.items():
         if key == "tool_length_mm":
             _, value, comment, driver = items[0]
@@ -593,7 +628,7 @@ def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None 
     ini = read_ini(ini_path)
     module, letters, info, args, kins_line = _kinematics(ini)
     kind = info.kind if info else ("xyz" if "Z" in letters else "xy")
-    names = _TYPE_AXES[kind]
+    names = _TYPE_AXES[kind] or {"xyzac-trt-kins": "XYZAC", "5axiskins": "XYZBC"}[_module_key(module)]
     lin, lin_text = _units(ini, "LINEAR_UNITS", _LINEAR_UNITS, "linear")
     rotary = any(a in "ABC" for a in names)
     ang, ang_text = _units(ini, "ANGULAR_UNITS", _ANGULAR_UNITS, "angular") if rotary else (1.0, None)
@@ -608,7 +643,7 @@ def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None 
     L.append(f"servo_period_s: {_num(sp * 1e-9)}   # [EMCMOT] SERVO_PERIOD = {_num(sp)} ns")
     L.append("axes:")
     for name in names:
-        L += _axis_lines(cx, kind, name, letters, servo, servo_from)
+        L += _axis_lines(cx, module if kind == "chain" else kind, name, letters, servo, servo_from)
     L.append(_tangential_line(cx))
     L.append("contour:")
     L.append(f"  position_mm: {_num(cum / 1000) if cum else cx.placeholder('contour.position_mm')}   "
