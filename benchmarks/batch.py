@@ -37,7 +37,10 @@ def main() -> None:
             cmd = [sys.executable, "-m", "feedopt", "batch", str(src), "-m", args.machine, "-o", str(out),
                    "--jobs", str(jobs), "--json", "-q",
                    "--machine-for", f"planar_*={ROOT / 'configs' / 'thesis-2axis.yaml'}",
-                   "--machine-for", f"linuxcnc_*={ROOT / 'configs' / 'linuxcnc-xyzbc-trt.yaml'}"] + (["--no-verify"] if args.no_verify else [])
+                   "--machine-for", f"linuxcnc_*={ROOT / 'configs' / 'linuxcnc-xyzbc-trt.yaml'}",
+                   "--machine-for", f"ac5_hemisphere_head*={ROOT / 'configs' / 'demo-5axis-ac-head.yaml'}",
+                   "--machine-for", f"bc5_cone_head_table*={ROOT / 'configs' / 'demo-5axis-bc-head-table.yaml'}",
+                   "--machine-for", f"ab5_*={ROOT / 'configs' / 'demo-5axis-ab-table.yaml'}"] + (["--no-verify"] if args.no_verify else [])
             t0 = time.perf_counter()
             p = subprocess.run(cmd, capture_output=True, text=True)
             wall = time.perf_counter() - t0
