@@ -53,8 +53,8 @@ def test_short_hemisphere_sweep_verifies_on_the_head_head_machine(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sample, machine", [
+    # (the .ngc of the hemisphere reads back to this CSV: test_chain_gcode)
     ("ac5_hemisphere_head.csv", "demo-5axis-ac-head"),
-    ("ac5_hemisphere_head.ngc", "demo-5axis-ac-head"),
     ("bc5_cone_head_table.csv", "demo-5axis-bc-head-table"),
     ("ab5_blade.csv", "demo-5axis-ab-table"),
 ])
