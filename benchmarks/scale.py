@@ -116,13 +116,16 @@ def jobs_table(n_points: int = 2000, passes: int = 4) -> None:
         src = write_ngc_passes(d / "passes.ngc", [(P[i * k:(i + 1) * k], O[i * k:(i + 1) * k])
                                                   for i in range(passes)], AC)
         base = None
+        out = d / "out"  # (the summary names the files it wrote: one directory for both)
         for jobs in (1, 2):
-            out = d / f"out{jobs}"
             t0 = time.perf_counter()
-            run_case(src, AC, out, jobs)
+            r = run_case(src, AC, out, jobs)
             wall = time.perf_counter() - t0
             base = base or wall
-            print(f"{jobs:4d} {wall:7.1f} {base / wall:8.2f} {_digest(out):>30}", flush=True)
+            print(f"{jobs:4d} {wall:7.1f} {base / wall:8.2f} {_digest(out):>30}  (guarantee rounds: {r['rounds']})",
+                  flush=True)
+            for f in out.iterdir():
+                f.unlink()
     print()
 
 

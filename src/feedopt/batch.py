@@ -230,13 +230,6 @@ def _isolated(task: Task) -> dict:
             return _row(task, CRASHED, None, "the worker process died while processing this file")
 
 
-def _worker_env(jobs: int) -> None:
-    # one BLAS thread per worker: the workers already fill the cores
-    if jobs > 1:
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
-
-
 def run_local(tasks: list[Task], jobs: int, on_result: Callable[[dict], None],
               fail_fast: bool = False, on_start: Callable[[Task], None] | None = None) -> list[dict]:
     """Run tasks in ``jobs`` worker processes (spawned: no state leaks between runs);
@@ -252,7 +245,9 @@ def run_local(tasks: list[Task], jobs: int, on_result: Callable[[dict], None],
 
     if not tasks:
         return []
-    _worker_env(jobs)
+    from .pipeline import worker_env
+
+    worker_env(jobs)
     ctx = multiprocessing.get_context("spawn")
     broken = False
     stop = False

@@ -355,6 +355,16 @@ class Result:
     timings: dict = None
 
 
+def worker_env(jobs: int) -> None:
+    """One BLAS thread per worker process when there are several: the workers already fill the
+    cores, and BLAS threads on top of them only contend (a worker reads this when it starts)."""
+    import os
+
+    if jobs > 1:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
 def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.ndarray, opts: RunOptions,
                   simulate: bool = False):
     """One segment's schedule (and, with ``simulate``, its first simulation): the unit of work
@@ -401,6 +411,7 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunO
         import concurrent.futures as cf
         import multiprocessing
 
+        worker_env(jobs)
         # the longest segments first, so that no worker is left with a long one at the end
         order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
         out = [None] * len(work)

@@ -166,15 +166,17 @@ class _Hermite:
         h = np.diff(x)[:, None]
         d = np.diff(y, axis=0)
         # per interval: y0 + u (h y0') + u^2 (3 d - h (2 y0' + y1')) + u^3 (h (y0' + y1') - 2 d)
-        self.c = np.stack([y[:-1], h * dy[:-1], 3 * d - h * (2 * dy[:-1] + dy[1:]),
-                           h * (dy[:-1] + dy[1:]) - 2 * d])
+        # (m - 1, 4, c): one gather per query fetches an interval's four coefficients
+        self.c = np.ascontiguousarray(np.stack([y[:-1], h * dy[:-1], 3 * d - h * (2 * dy[:-1] + dy[1:]),
+                                                h * (dy[:-1] + dy[1:]) - 2 * d], axis=1))
+        self.values = np.ascontiguousarray(self.c[:, :, :3])  # the first three signals alone
 
-    def __call__(self, xq: np.ndarray) -> np.ndarray:
+    def __call__(self, xq: np.ndarray, first3: bool = False) -> np.ndarray:
         x = self.x
         i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
         u = ((xq - x[i]) / (x[i + 1] - x[i]))[:, None]
-        c = self.c
-        return ((c[3][i] * u + c[2][i]) * u + c[1][i]) * u + c[0][i]
+        c = (self.values if first3 else self.c)[i]
+        return ((c[:, 3] * u + c[:, 2]) * u + c[:, 1]) * u + c[:, 0]
 
 
 class _Reference:
@@ -213,7 +215,7 @@ def _local_closest(f0, x: np.ndarray, seed: np.ndarray, radius: np.ndarray, lo: 
     _SEEDS candidates (for Newton's method to refine)."""
     u = np.linspace(-1.0, 1.0, _SEEDS)
     cand = np.clip(seed[:, None] + radius[:, None] * u, lo, hi)
-    d = f0(cand.ravel())[:, :3].reshape(cand.shape + (3,)) - x[:, None, :]
+    d = f0(cand.ravel(), first3=True).reshape(cand.shape + (3,)) - x[:, None, :]
     k = np.argmin(np.einsum("nkj,nkj->nk", d, d), axis=1)
     return cand[np.arange(seed.size), k]
 
@@ -221,7 +223,8 @@ def _local_closest(f0, x: np.ndarray, seed: np.ndarray, radius: np.ndarray, lo: 
 def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Arc length of the closest reference point to every row of X, near ``seed``."""
     s = _local_closest(ref.P, X, seed, radius, ref.lo, ref.hi)
-    for _ in range(4):
+    # (quadratic convergence from a seed within a tracking error: three steps reach round-off)
+    for _ in range(3):
         P, P1, P2 = ref.split(ref.P(s))
         d = X - P
         num = np.einsum("ij,ij->i", d, P1)
@@ -235,7 +238,7 @@ def _closest_orientation(ref: _Reference, O: np.ndarray, seed: np.ndarray, radiu
     ``seed``, and that reference point's arc length and turn direction."""
     s = s0 = _local_closest(ref.O, O, seed, radius, ref.lo, ref.hi)
     lo, hi = s - radius / (_SEEDS - 1) * 2, s + radius / (_SEEDS - 1) * 2
-    for _ in range(4):
+    for _ in range(3):
         _, O1, O2 = ref.split(ref.O(s))
         g1 = np.einsum("ni,ni->n", O, O1)
         g2 = np.einsum("ni,ni->n", O, O2)
@@ -244,7 +247,7 @@ def _closest_orientation(ref: _Reference, O: np.ndarray, seed: np.ndarray, radiu
         s = np.clip(s + step, np.maximum(lo, ref.lo), np.minimum(hi, ref.hi))
 
     def angle(s):
-        O_ref = ref.O(s)[:, :3]
+        O_ref = ref.O(s, first3=True)
         O_ref /= np.linalg.norm(O_ref, axis=1, keepdims=True)
         return np.arctan2(np.linalg.norm(np.cross(O, O_ref), axis=1), np.einsum("ni,ni->n", O, O_ref))
 
@@ -260,7 +263,7 @@ def closest_points(path: PathSpline, X: np.ndarray, samples_per_mm: float = TABL
 
     ref = _Reference(path, 0.0, path.length_mm, False, samples_per_mm)
     grid = np.linspace(ref.lo, ref.hi, int(max(200, path.length_mm * samples_per_mm)))
-    _, idx = cKDTree(ref.P(grid)[:, :3]).query(X)
+    _, idx = cKDTree(ref.P(grid, first3=True)).query(X)
     step = np.full(X.shape[0], 2.0 * (grid[1] - grid[0]))
     return _closest_points(ref, X, grid[idx], step)
 
@@ -280,7 +283,7 @@ def closest_orientation(path: PathSpline, O: np.ndarray, samples_per_mm: float =
     ref = _Reference(path, 0.0, path.length_mm, True, samples_per_mm, positions=False)
     grid = np.linspace(ref.lo, ref.hi, int(max(200, path.length_mm * samples_per_mm)))
     O = np.asarray(O, dtype=float)
-    _, idx = cKDTree(ref.O(grid)[:, :3]).query(O)
+    _, idx = cKDTree(ref.O(grid, first3=True)).query(O)
     step = np.full(O.shape[0], 2.0 * (grid[1] - grid[0]))
     ang, s, turn = _closest_orientation(ref, O, grid[idx], step)
     if not split_ends:
@@ -295,7 +298,7 @@ def _split_orientation_ends(ref, O, ang, s, turn, length_mm):
         t = turn[at_end]
         norm = np.linalg.norm(t, axis=1, keepdims=True)
         t = np.where(norm > 1e-12, t / np.maximum(norm, 1e-300), 0.0)
-        O_ref = ref.O(s[at_end])[:, :3]
+        O_ref = ref.O(s[at_end], first3=True)
         O_ref /= np.linalg.norm(O_ref, axis=1, keepdims=True)
         dev = O[at_end] - O_ref
         along = np.einsum("ni,ni->n", dev, t)

@@ -118,7 +118,7 @@ def simulate_schedule(machine: Machine, sc):
 def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: float | None = None,
                      sims_given: list | None = None) -> Verification:
     """Simulate every scheduled segment and compare with the limits and the predictions
-    (``sims_given``: the schedules' simulations, already made)."""
+    (``sims_given``: the schedules' simulations where already made, None where not)."""
     sims, rp, ro, rd = [], [], [], []
     free_n = total_n = 0
     worst = {"position": 0.0, "orientation": 0.0, "overshoot": 0.0, "overshoot_orientation": 0.0}
@@ -126,7 +126,8 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
     fid_max, fid_sq, fid_n, fid_where = 0.0, 0.0, 0, None
     s_off = 0.0
     for i, sc in enumerate(schedules):
-        sim = sims_given[i] if sims_given is not None else simulate_schedule(machine, sc)
+        sim = sims_given[i] if sims_given is not None and sims_given[i] is not None \
+            else simulate_schedule(machine, sc)
         fn, tn = free_time(sim.ratios)
         if getattr(sc, "rotary", False):
             # an orientation-only move (rotary.py): its own commanded q(t), no optimizer grid
@@ -258,6 +259,8 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
             note(f"guarantee round {rounds + 1} of {rounds_max}: repairing where the simulation exceeds a limit",
                  rounds, rounds_max)
         changed = False
+        # only the segments a round changes are simulated again
+        held = list(ver.sims)
         for k, sc in enumerate(scheds):
             if getattr(sc, "rotary", False):
                 # an orientation-only move over a limit runs slower (its S-curve time-scaled)
@@ -267,6 +270,7 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
                     sc.slow(0.97 / over)
                     tightened += 1
                     changed = True
+                    held[k] = None
                 continue
             if sc.feed is None:
                 continue
@@ -326,10 +330,11 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
                 sc.set_feed(before[0])
                 continue
             changed = True
+            held[k] = None
         if not changed:
             break
         rounds += 1
-        ver = verify_schedules(machine, scheds, end_overshoot_limit_mm)
+        ver = verify_schedules(machine, scheds, end_overshoot_limit_mm, held)
         T = float(sum(sc.duration_s for sc in scheds))
         if ver.summary["ok"] and (best is None or T < best[0]):
             best = (T, _snapshot(scheds), ver)
