@@ -265,3 +265,22 @@ def test_axes_given_only_as_tracking_keep_the_series_inside_the_response_model(b
             vm = [x for x in win.ratios(cm) if x.names == r.names][0].value[:, 0]
             fd = (vp - vm) / (2 * d)
             assert np.abs(fd - r.jac[:, c]).max() <= 1e-5 * np.abs(fd).max(), (r.names, c)
+
+
+def test_whole_segment_errors_in_pieces_equal_one_piece(monkeypatch):
+    # a long segment's response runs in pieces of the grid, each from the last one's state
+    import feedopt.constraints as C
+    from feedopt.pipeline import RunOptions, compute
+
+    ROOT_ = Path(__file__).resolve().parents[1]
+    res = compute(ROOT_ / "samples" / "ac5_blade.csv", ROOT_ / "configs" / "thesis-5axis-ac.yaml",
+                  RunOptions(verify=False))
+    prob = res.schedules[0].problem
+    coef = res.schedules[0].feed.coef
+    whole = {r.names[0]: r.value.copy() for r in prob.ratios(coef) if r.names[0].startswith("contour")}
+    monkeypatch.setattr(C, "STATE_CHUNK", 97)
+    assert prob.geom.s.size > 5 * 97
+    pieces = {r.names[0]: r.value for r in prob.ratios(coef) if r.names[0].startswith("contour")}
+    assert set(whole) == {"contour_position", "contour_orientation"}
+    for k in whole:
+        np.testing.assert_allclose(pieces[k], whole[k], rtol=1e-9, atol=1e-12)

@@ -335,6 +335,8 @@ class TwoAxisContourError(Constraint):
 #: the constant feeds the response model's feasible start tries: top * ratio**k
 FEED_LADDER_RATIO = 0.8
 FEED_LADDER_STEPS = 16
+#: grid points whose modal states are computed at once along a whole segment
+STATE_CHUNK = 8192
 
 
 class ResponseContour(ContourError):
@@ -407,14 +409,34 @@ class ResponseContour(ContourError):
         w = np.einsum("ni,nik->nk", grad, J)
         return (dE @ w[:, :, None])[..., 0]
 
+    def segment_errors(self, geom: GridGeometry, h, h1, h2, kin=None):
+        """Axis errors (n, k) along the whole segment from rest, and the last modal state.
+
+        The grid runs in pieces of STATE_CHUNK points, each from the last one's final state:
+        the modal arrays of a long segment's grid at once would take gigabytes."""
+        n = geom.s.size
+        if n <= STATE_CHUNK + 1:
+            kin = kinematic(geom, h, h1, h2) if kin is None else kin
+            x, _ = self.response.states(geom.s, h, h1, kin)
+            return self.response.errors(x, kin, geom.q, geom.q[0]), x[-1]
+        e = np.empty((n, geom.q.shape[1]))
+        x0, a = None, 0
+        while a < n - 1:
+            b = min(n - 1, a + STATE_CHUNK)
+            idx = np.arange(a, b + 1)
+            g = geom.subset(idx)
+            kp = kinematic(g, h[idx], h1[idx], h2[idx])
+            x, _ = self.response.states(g.s, h[idx], h1[idx], kp, x0, a == 0, b == n - 1)
+            e[idx] = self.response.errors(x, kp, g.q, geom.q[0])
+            x0, a = x[-1], b
+        return e, x0
+
     def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
         """Predicted error (n,) where every point runs at its own feed f as if it were constant
         (no feed-change terms), filtered along the path from rest: the feasible start's cap."""
         h = np.maximum(f, 0.0) ** 1.5
         z = np.zeros_like(h)
-        kin = kinematic(geom, h, z, z)
-        x, _ = self.response.states(geom.s, h, z, kin)
-        e = self.response.errors(x, kin, geom.q, geom.q[0])
+        e, _ = self.segment_errors(geom, h, z, z)
         return self._normal(geom, e)[0]
 
     def feed_cap(self, geom: GridGeometry, cap: np.ndarray, limit: float) -> np.ndarray:
@@ -456,9 +478,8 @@ class ResponseContour(ContourError):
         # the whole segment from rest: the states are shared by position and orientation
         cached = getattr(kin, "_response_errors", None)
         if cached is None:
-            x, _ = self.response.states(geom.s, kin.h, kin.h1, kin)
-            e = self.response.errors(x, kin, geom.q, geom.q[0])
-            cached = (e, self.response.tail(x[-1], geom.q[-1] - geom.q[0]))
+            e, x_last = self.segment_errors(geom, kin.h, kin.h1, kin.h2, kin)
+            cached = (e, self.response.tail(x_last, geom.q[-1] - geom.q[0]))
             kin._response_errors = cached
         return self.map_errors(geom, cached[0], tail=cached[1])
 
