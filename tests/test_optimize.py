@@ -138,3 +138,23 @@ def test_limits_hold_between_grid_points_after_refinement():
     assert prob2.max_ratio(coef2) <= 1.0
     assert _dense_worst(prob2, coef2) <= 1.003
     assert prob2.time(coef2)[0] <= 1.01 * T
+
+
+def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
+    # the check between the grid points runs in pieces of the grid, the response model carried
+    # from piece to piece: the same peaks as in one piece
+    import feedopt.optimize as O
+    from feedopt.pipeline import RunOptions, compute
+
+    root = Path(__file__).resolve().parents[1]
+    res = compute(root / "samples" / "ac5_blade.csv", root / "configs" / "thesis-5axis-ac.yaml",
+                  RunOptions(verify=False))
+    sc = res.schedules[0]
+    prob, coef = sc.problem, sc.feed.coef.copy()
+    coef[coef.size // 3] *= 1.3  # a bump the grid sees only in part
+    monkeypatch.setattr(O, "BETWEEN_PIECE", 10 ** 9)
+    whole, m_whole = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
+    monkeypatch.setattr(O, "BETWEEN_PIECE", 37)
+    pieces, m_pieces = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
+    assert whole.size > 0 and np.array_equal(whole, pieces)
+    assert m_pieces == pytest.approx(m_whole, rel=1e-12)

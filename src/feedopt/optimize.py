@@ -28,6 +28,8 @@ RHO_MAX = 0.5
 RHO_GROW = 1.5
 #: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
 POLISH_TOL = 1e-6
+#: grid intervals checked at once for peaks between the grid points
+BETWEEN_PIECE = 4096
 #: points per grid interval (less one) that look for ratios peaking between grid points, the
 #: excess tolerated there, and the rounds of adding such peaks to the grid
 REFINE_SUB, REFINE_TOL, REFINE_ROUNDS = 4, 2e-3, 3
@@ -681,28 +683,44 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
     error where the curvature steps) can peak between its points. ``sub - 1`` points in each
     interval find those peaks.
     """
+    from .constraints import kinematic
+
     s0 = prob.geom.s
     t = np.arange(1, sub) / sub
     s = (s0[:-1, None] + np.diff(s0)[:, None] * t).ravel()
     path, machine, cap, _, c_start, _ = prob.setup_args
-    # the response model runs from rest along the whole grid: evaluate on the grid and the
-    # points between together (a pointwise model gives the same values either way)
-    s_all = np.concatenate([s0, s])
-    order = np.argsort(s_all, kind="stable")
-    s_all = s_all[order]
-    capv = cap(s_all) if callable(cap) else np.broadcast_to(cap, s_all.shape)
-    geom = grid_geometry(path, machine, s_all, capv, c_start=c_start)
-    for name in ("scale_position", "scale_orientation", "scale_drive"):
-        # the guarantee loop's local scales hold between grid points as at their neighbours
-        scale = getattr(prob.geom, name)
-        if scale is not None:
-            getattr(geom, name)[:] = np.interp(s_all, s0, scale)
-    h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s_all))
-    rs = evaluate(prob.constraints, geom, np.maximum(h, 0.0), h1, h2)
-    worst_all = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
-    inv = np.empty_like(order)
-    inv[order] = np.arange(order.size)
-    worst = worst_all[inv[s0.size:]].reshape(-1, sub - 1)
+    worst = np.empty((s0.size - 1, sub - 1))
+    local = [c for c in prob.constraints if not getattr(c, "nonlocal_", False)]
+    nonlocal_ = prob.nonlocal_constraints
+    x0 = None
+    # In pieces of the grid (the denser grid's geometry and ratios of a long segment at once
+    # would take gigabytes): each piece's grid points and the points between them, the
+    # response model carried from the last piece's final state.
+    for a in range(0, s0.size - 1, BETWEEN_PIECE):
+        b = min(s0.size - 1, a + BETWEEN_PIECE)
+        s_piece = np.concatenate([np.column_stack([s0[a:b], s[a * (sub - 1): b * (sub - 1)].reshape(-1, sub - 1)]
+                                                  ).ravel(), s0[b:b + 1]])
+        capv = cap(s_piece) if callable(cap) else np.broadcast_to(cap, s_piece.shape)
+        geom = grid_geometry(path, machine, s_piece, capv, c_start=c_start)
+        for name in ("scale_position", "scale_orientation", "scale_drive"):
+            # the guarantee loop's local scales hold between grid points as at their neighbours
+            scale = getattr(prob.geom, name)
+            if scale is not None:
+                getattr(geom, name)[:] = np.interp(s_piece, s0, scale)
+        h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s_piece))
+        h = np.maximum(h, 0.0)
+        kin = kinematic(geom, h, h1, h2)
+        rs = [c.ratios(geom, kin) for c in local]
+        if nonlocal_:
+            resp = nonlocal_[0].response
+            last = b == s0.size - 1
+            x, _ = resp.states(geom.s, h, h1, kin, x0, a == 0, last)
+            e = resp.errors(x, kin, geom.q, prob.geom.q[0])
+            tail = resp.tail(x[-1], geom.q[-1] - prob.geom.q[0]) if last else None
+            rs += [c.map_errors(geom, e, tail=tail) for c in nonlocal_]
+            x0 = x[-1]
+        w = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+        worst[a:b] = w[:-1].reshape(-1, sub)[:, 1:]
     prob.stats["_between_max"] = float(worst.max()) if worst.size else 0.0
     k = worst.argmax(axis=1)
     rows = np.flatnonzero(worst[np.arange(k.size), k] > 1.0 + tol)
