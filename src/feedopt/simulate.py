@@ -48,7 +48,7 @@ class Simulation:
     axis_ratio: dict | None = None
     bin_samples: int = 1
     n_samples: int = 0
-    #: per bin, the ratio of every limit family (verify.limit_ratios), once asked for
+    #: per bin, the largest ratio of any limit family (verify.simulate_schedule), for free time
     ratios: dict | None = None
 
 

@@ -109,10 +109,15 @@ def simulate_schedule(machine: Machine, sc):
         from .rotary import rotary_limit_ratios, simulate_rotary
 
         sim = simulate_rotary(machine, sc)
-        return replace(sim, ratios=rotary_limit_ratios(sim, sc, machine))
+        return replace(sim, ratios=_largest(rotary_limit_ratios(sim, sc, machine)))
     sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
     cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
-    return replace(sim, ratios=limit_ratios(sim, sc.law, machine, cap))
+    return replace(sim, ratios=_largest(limit_ratios(sim, sc.law, machine, cap)))
+
+
+def _largest(ratios: dict) -> dict:
+    """Per bin, the largest ratio of any limit family (all that free time needs, one array)."""
+    return {"largest": np.max(np.column_stack(list(ratios.values())), axis=1)}
 
 
 def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: float | None = None,
@@ -334,6 +339,9 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
         if not changed:
             break
         rounds += 1
+        # (the replaced simulations go before the new ones are made: a long program's bins
+        # are hundreds of megabytes)
+        ver = None
         ver = verify_schedules(machine, scheds, end_overshoot_limit_mm, held)
         T = float(sum(sc.duration_s for sc in scheds))
         if ver.summary["ok"] and (best is None or T < best[0]):

@@ -164,7 +164,8 @@ class PointBuilder:
     def add_point(self, P, O, move: int, feed_mm_min: float, line: int, axes=None) -> None:
         self.P.append(tuple(P))
         self.O.append(tuple(O))
-        self.move.append(START if not self.P[:-1] and move != RAPID else move)
+        # (the first point starts the path; len(), not a slice, which copied the list each time)
+        self.move.append(START if len(self.P) == 1 and move != RAPID else move)
         self.feed.append(feed_mm_min)
         self.line.append(line)
         if axes is not None:
