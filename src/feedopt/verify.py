@@ -20,18 +20,28 @@ FREE_MARGIN = 0.10
 CHUNK = 1 << 18
 
 
-def limit_ratios(sim, law, machine: Machine, feed_cap=None) -> dict:
+class _Largest(dict):
+    """A ratio table that keeps only the largest of what is put in it, as ``largest``."""
+
+    def __setitem__(self, key, value):
+        cur = self.get("largest")
+        super().__setitem__("largest", value if cur is None else np.maximum(cur, value))
+
+
+def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = False) -> dict:
     """Per bin of the simulation's motion (tail excluded; ``sim.bin_samples`` servo samples a
     bin), the largest ratio value/limit of every limit family in it: axis v/a/j (largest over
     the axes), tangential v/a/j, the programmed-feed cap, simulated contour and orientation
-    errors. Differences of order k are taken backward, so sample i sees the motion up to i."""
+    errors. Differences of order k are taken backward, so sample i sees the motion up to i.
+    With ``largest``, only the largest over the families (``{"largest": ...}``): a long
+    program's nine tables of bins at once would take hundreds of megabytes."""
     from .simulate import pool_max
 
     dt = machine.servo_period_s
     B = sim.bin_samples
     m = max(law.t_s.size - 1, 1)  # the last sample sits at the exact end time, off the period
     nb = -(-m // B)
-    out = {}
+    out = _Largest() if largest else {}
 
     def fit(x):
         r = np.zeros(nb)
@@ -112,7 +122,7 @@ def simulate_schedule(machine: Machine, sc):
         return replace(sim, ratios=_largest(rotary_limit_ratios(sim, sc, machine)))
     sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
     cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
-    return replace(sim, ratios=_largest(limit_ratios(sim, sc.law, machine, cap)))
+    return replace(sim, ratios=limit_ratios(sim, sc.law, machine, cap, largest=True))
 
 
 def _largest(ratios: dict) -> dict:
