@@ -154,8 +154,8 @@ def test_sweep_jet_limits_and_rest():
 
 
 # -- CLI: identify -----------------------------------------------------------------------------------
-def invoke(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+def invoke(*args, env=None):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False, env=env)
 
 
 def write_log(path, t, cols: dict, fmt="%.10g"):
@@ -177,9 +177,11 @@ def test_identify_writes_machine_file(tmp_path, machine, xlog):
     assert x["model_K"] == pytest.approx(list(machine.axis("X").K))
     assert x["transfer_function"]["model_match"] < 0.02
     # the tables are the result without --json (stdout; --json replaces them)
-    assert "K1 [s]" not in res.stdout
-    table = invoke("identify", log, "-m", AC)
-    assert "K1 [s]" in table.stdout and "±" not in table.stdout.split("K1 [s]")[0][-5:]
+    assert res.stdout.lstrip().startswith("{")  # the JSON alone, no table
+    table = invoke("identify", log, "-m", AC, env={"COLUMNS": "80"})
+    assert "K1" in table.stdout and "[s^2]" in table.stdout and "± 95%" in table.stdout
+    # both tables fit 80 columns (headers on two lines: name, then unit)
+    assert max(len(ln) for ln in table.stdout.splitlines()) <= 80
     text = out.read_text()
     assert text.startswith("# Identified by feedopt") and "log.csv" in text.splitlines()[0]
     m = load_machine(out)

@@ -184,9 +184,11 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
     c = _out()
     c.print(f"[bold]{log_path}[/]: {rep['samples']} samples at {rep['sample_period_s'] * 1000:.4g} ms, "
             f"machine {machine.name}")
-    t = Table(title="tracking series e = K1 r' + K2 r'' + K3 r''': identified, its 95% "
-              "confidence interval, and 'file': Maclaurin of the machine file's G(s)")
-    for col in ("axis", "K1 [s]", "K2 [s^2]", "K3 [s^3]", "R^2 [-]", "RMS resid. [um, mrad]", "cond. [-]"):
+    # (headers on two lines, name and unit, so that both tables fit 80 columns)
+    t = _table("tracking series e = K1 r' + K2 r'' + K3 r''': identified, its 95% "
+               "confidence interval, and 'file': Maclaurin of the machine file's G(s)")
+    _column(t, "axis", numeric=False)
+    for col in ("K1\n[s]", "K2\n[s^2]", "K3\n[s^3]", "R^2\n[-]", "RMS resid.\n[um, mrad]", "cond.\n[-]"):
         _column(t, col)
     for name, a in rep["axes"].items():
         rms = f"{a['rms_residual'] * 1000:.3g} {'um' if a['unit'] == 'mm' else 'mrad'}"
@@ -195,9 +197,11 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
         if a["model_K"] is not None:
             t.add_row(f"{name} file", *(f"{k:.4g}" for k in a["model_K"]), "", "", "")
     c.print(t)
-    ft = Table(title="closed loop G(s) fitted with G(0) = 1; |ΔG/G|: largest deviation from the machine "
-               "file's G up to its bandwidth")
-    for col in ("axis", "poles [rad/s]", "bandwidth [rad/s]", "RMS resid. [um, mrad]", "R^2 (e) [-]", "|ΔG/G| [%]"):
+    ft = _table("closed loop G(s) fitted with G(0) = 1; |ΔG/G|: largest deviation from the machine "
+                "file's G up to its bandwidth")
+    _column(ft, "axis", numeric=False)
+    _column(ft, "poles\n[rad/s]", numeric=False)
+    for col in ("bandwidth\n[rad/s]", "RMS resid.\n[um, mrad]", "R^2 (e)\n[-]", "|ΔG/G|\n[%]"):
         _column(ft, col)
     for name, a in rep["axes"].items():
         tf = a["transfer_function"]
