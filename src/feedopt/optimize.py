@@ -71,16 +71,6 @@ class Problem:
         """The constraints a window evaluates from its entry state (the response model)."""
         return [c for c in self.constraints if getattr(c, "nonlocal_", False)]
 
-    def response_states(self, coef) -> tuple[np.ndarray, np.ndarray]:
-        """Modal states of the response model at every grid point, and the time [s] at each."""
-        from .constraints import kinematic
-
-        c = self.nonlocal_constraints[0]
-        h, h1, h2 = self.jet(coef)
-        h = np.maximum(h, 0.0)
-        x, aux = c.response.states(self.geom.s, h, h1, kinematic(self.geom, h, h1, h2))
-        return x, np.concatenate([[0.0], np.cumsum(aux[0])])
-
     def _rows_jet(self, coef, idx: np.ndarray):
         """h, h', h'' at the grid points idx alone (a window's share of :meth:`jet`)."""
         st = self.band_start[idx]

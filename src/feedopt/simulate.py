@@ -146,16 +146,6 @@ def axis_response(machine: Machine, q_cmd: np.ndarray, dt: float) -> np.ndarray:
     return _Loops(machine, q_cmd[0], dt).step(q_cmd)
 
 
-def _hermite3(x, y, dy, xq):
-    """Cubic Hermite interpolation of (y, y') tabulated at x."""
-    i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
-    h = (x[i + 1] - x[i])[:, None]
-    u = ((xq - x[i]) / (x[i + 1] - x[i]))[:, None]
-    h00, h10 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u
-    h01, h11 = -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
-    return h00 * y[i] + h10 * h * dy[i] + h01 * y[i + 1] + h11 * h * dy[i + 1]
-
-
 class _Hermite:
     """Cubic Hermite interpolation of several tabulated signals and their derivatives at once:
     one search of the table per query (scipy's splines each search on their own)."""

@@ -179,7 +179,6 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
         click.echo(dumps(rep))
     if quiet or as_json:
         return
-    from rich.table import Table
 
     c = _out()
     c.print(f"[bold]{log_path}[/]: {rep['samples']} samples at {rep['sample_period_s'] * 1000:.4g} ms, "

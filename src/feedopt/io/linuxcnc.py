@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -660,22 +659,8 @@ def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None 
 
 
 def write_text_file(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file beside it, renamed on success, with
-    the mode a new file normally gets (0666 less the umask; mkstemp's own is 0600)."""
-    p = Path(path)
-    mask = os.umask(0)
-    os.umask(mask)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fchmod(f.fileno(), 0o666 & ~mask)
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """The machine file, written as every feedopt output is (io.atomic: temp file, rename,
+    the process's normal file mode)."""
+    from .atomic import atomic_write_text
+
+    atomic_write_text(path, text)
