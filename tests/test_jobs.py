@@ -61,3 +61,15 @@ def test_jobs_is_checked_and_documented():
     assert r.exit_code == 2 and "--jobs" in r.output
     r = runner.invoke(main, ["run", "--help"])
     assert "--jobs" in r.output
+
+
+def test_errors_cross_from_workers_intact():
+    # a worker's error reaches the parent as the same one-line message (pickled across)
+    import pickle
+
+    from feedopt.errors import FeedoptError, InputError
+
+    for e in (FeedoptError("no feasible feed near line 5"), InputError("a.ngc", 3, "bad word")):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e)
+    assert pickle.loads(pickle.dumps(InputError("a.ngc", None, "x"))).line is None

@@ -18,3 +18,7 @@ class InputError(FeedoptError):
         self.message = message
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self):
+        # rebuilt from its own arguments (it crosses from `--jobs` workers to the parent)
+        return (type(self), (self.path, self.line, self.message))
