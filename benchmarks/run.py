@@ -25,6 +25,11 @@ from reference import time_optimal_bound, uniform_slow  # noqa: E402
 from feedopt.machine import load_machine  # noqa: E402
 from feedopt.pipeline import RunOptions, compute, run  # noqa: E402
 
+#: the bundled 5-axis samples of the other machine layouts, with their demo machines
+FIVE_AXIS_DEMOS = [("ac5_hemisphere_head.csv", "demo-5axis-ac-head.yaml"),
+                   ("ac5_hemisphere_head.ngc", "demo-5axis-ac-head.yaml"),
+                   ("bc5_cone_head_table.csv", "demo-5axis-bc-head-table.yaml"),
+                   ("ab5_blade.csv", "demo-5axis-ab-table.yaml")]
 SAMPLES = [("planar_corners.csv", "thesis-2axis.yaml", 0.37), ("ac5_blade.csv", "thesis-5axis-ac.yaml", 0.25)]
 
 
@@ -176,6 +181,8 @@ def response_table(shared: bool, models=("response", "series")) -> None:
           f"{'ok':>3} {'wall s':>7}")
     cases = [(ROOT / "samples" / f, ROOT / "configs" / "thesis-5axis-ac.yaml")
              for f in ("ac5_blade.csv", "ac5_blade.ngc", "ac5_blade.apt")]
+    # the other bundled 5-axis samples, each on the demo machine it was made for
+    cases += [(ROOT / "samples" / f, ROOT / "configs" / m) for f, m in FIVE_AXIS_DEMOS]
     cases += shared_cases(shared)
     for src, mach in cases:
         for model in models:

@@ -134,3 +134,30 @@ def test_kinked_polyline_within_tolerance(chord, angle_deg):
     assert polyline_deviation(raw, P).max() > 0.005
     assert polyline_deviation(fitted, P).max() <= 0.005
     assert np.abs(fitted.position(fitted.s_cl_mm)[0] - P).max() < 1e-9
+
+
+def test_smooth_points_keep_the_curve_not_the_chords():
+    # CAM points on an R20 arc, 1 mm apart: each chord's sagitta (6 um) is past the 5 um path
+    # tolerance but is the surface's own bulge, so no points go on the chords and the spline
+    # stays on the circle (within 0.1 um), curving evenly (radius within 0.1%)
+    R, n = 20.0, 32
+    th = np.linspace(0.0, np.pi / 2, n + 1)
+    P = np.c_[R * np.cos(th), R * np.sin(th), np.zeros_like(th)]
+    sag = (R * th[1]) ** 2 / (8 * R)
+    assert 0.005 < sag < 0.008
+    path = fit_path(P)
+    assert path.s_fit_mm.size == P.shape[0]
+    s = np.linspace(0.0, path.length_mm, 4001)
+    r = np.linalg.norm(path.position(s)[0][:, :2], axis=1)
+    assert np.abs(r - R).max() < 1e-4
+    inner = s[(s > 2.0) & (s < path.length_mm - 2.0)]
+    assert np.abs(path.radius_of_curvature(inner) / R - 1).max() < 1e-3
+    dev = polyline_deviation(path, P)
+    assert dev.max() == pytest.approx(sag, rel=0.05)
+    # the allowance: 5 um plus 1.25 sagittas on the arc; a chord meeting a straight line keeps 5 um
+    from feedopt.path import chord_allowance
+
+    allow = chord_allowance(P, 0.005)
+    np.testing.assert_allclose(allow, 0.005 + 1.25 * sag, rtol=1e-3)
+    line = np.vstack([P, P[-1] + np.c_[-np.arange(1.0, 4.0), np.zeros(3), np.zeros(3)]])  # on along the tangent
+    assert chord_allowance(line, 0.005)[-3:] == pytest.approx([0.005] * 3)

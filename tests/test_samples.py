@@ -7,6 +7,7 @@ import pytest
 
 from feedopt.io import read_toolpath
 from feedopt.machine import load_machine
+from feedopt.path import polyline_deviation
 from feedopt.pipeline import RunOptions, fit_segments, inspect_report, load, run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,11 +88,31 @@ def test_golden_program(tmp_path):
 
 # -- public toolpaths (../shared/data), skipped when absent --------------------------------
 
+def within_chord_allowance(tp, segs) -> None:
+    """Every chord of every segment within 5 um of the spline, plus its sagitta where the points
+    curve smoothly (the sagitta from the circle through each end point and its neighbours,
+    computed here on its own), and never more than 15 um."""
+    for sg in segs:
+        P = tp.P_mm[sg.points]
+        if P.shape[0] < 3:
+            continue
+        dev = polyline_deviation(sg.path, P)
+        kappa = np.zeros(P.shape[0])
+        for i in range(1, P.shape[0] - 1):
+            a, b, c = P[i - 1], P[i], P[i + 1]
+            kappa[i] = 2 * np.linalg.norm(np.cross(b - a, c - b)) / (
+                np.linalg.norm(b - a) * np.linalg.norm(c - b) * np.linalg.norm(c - a))
+        kappa[0], kappa[-1] = kappa[1], kappa[-2]
+        L = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        sag = L ** 2 * np.minimum(kappa[:-1], kappa[1:]) / 8
+        assert np.all(dev <= 0.005 + np.minimum(1.25 * sag, 0.010) + 1e-9)
+        assert dev.max() <= 0.015 + 1e-9
+
 def test_shared_fan_csv(shared_data, tmp_path):
     tp, m = load(shared_data / "ijms2021_fan_shaped_5axis_toolposes.csv", AC)
     assert len(tp) == 25 and tp.has_orientation
     segs = fit_segments(tp, m)
-    assert max(sg.deviation_mm for sg in segs) <= 0.005   # corners rounded within tolerance
+    within_chord_allowance(tp, segs)   # corners rounded within tolerance
     s = run(shared_data / "ijms2021_fan_shaped_5axis_toolposes.csv", AC, tmp_path, RunOptions(verify_rounds=1))
     assert s["blocks_cl"] == 24 and s["blocks"] >= 24
     assert s["verified"]["ok"] and s["verified"]["max_contour_position_mm"] <= 0.020
@@ -115,7 +136,7 @@ def test_shared_boat_tcp(shared_data, tmp_path):
     tp, m = load(shared_data / "linuxcnc_boat_xyzbc_trt.ngc", BC)
     assert tp.tcp
     segs = fit_segments(tp, m)
-    assert max(sg.deviation_mm for sg in segs) <= 0.005
+    within_chord_allowance(tp, segs)
     # the constant schedule keeps this test fast; the optimizer runs on it in benchmarks/
     s = run(shared_data / "linuxcnc_boat_xyzbc_trt.ngc", BC, tmp_path,
             RunOptions(schedule="constant", verify=False))

@@ -179,9 +179,12 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
     assert B == round(BIN_S / m.servo_period_s) > 1
     # (each chunk tables the reference on its own stretch of path: the tables' own error,
     # (0.05 mm)^4 / 384 |P''''| ~ 1e-7 mm, differs between them)
-    for name, atol in (("contour_mm", 1e-6), ("orientation_rad", 1e-7), ("overshoot_mm", 1e-6),
-                       ("s_ref", 1e-4)):
+    for name, atol in (("contour_mm", 1e-6), ("orientation_rad", 1e-7), ("overshoot_mm", 1e-6)):
         np.testing.assert_allclose(getattr(many, name), getattr(one, name), rtol=0, atol=atol)
+    # a bin's s_ref is that of its largest error: where two samples of a bin tie to round-off
+    # it may come from the other one, at most a bin's travel away (and rarely)
+    ds = np.abs(many.s_ref - one.s_ref)
+    assert ds.max() <= m.tangential.vmax * BIN_S and np.mean(ds > 1e-4) < 0.01
     np.testing.assert_allclose(many.drive_samples, one.drive_samples, rtol=1e-12)
     for k in one.drive_ratio:
         np.testing.assert_allclose(many.drive_ratio[k], one.drive_ratio[k], rtol=1e-12)

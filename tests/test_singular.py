@@ -203,3 +203,35 @@ def test_touching_the_pole_keeps_the_branch():
     path = fit_path(P, O, tol_mm=None)
     plan = plan_branches(kin, path)
     assert plan.crossings == ()
+
+
+@pytest.mark.parametrize("at_end", [False, True])
+def test_segment_ending_on_the_pole_takes_the_limit_of_c_and_the_tilt(at_end):
+    # a tool axis that leaves the pole (or arrives on it) along a curve: at the pole C is
+    # undefined, but its value and rate have limits from inside, which the jet must carry (a
+    # held C jumps at the first servo sample). Checked against the inverse a little way off
+    # the pole and finite differences there.
+    m = load_machine(AC)
+    th = np.linspace(0.0, 0.3, 31)            # tilt from 0 rad along a curving direction
+    phi = 0.4 + 2.0 * th                      # the direction of the tilt turns as it grows
+    O = np.c_[np.sin(th) * np.cos(phi), np.sin(th) * np.sin(phi), np.cos(th)]
+    P = np.c_[np.linspace(0, 20, th.size), 5 + 3 * th, np.full(th.size, 5.0)]
+    if at_end:
+        P, O = P[::-1].copy(), O[::-1].copy()
+    path = fit_path(P, O, tol_mm=None)
+    L = path.length_mm
+    s_pole = L if at_end else 0.0
+    sign = -1.0 if at_end else 1.0
+    h = 5e-3                                  # (closer in, the axis is within the pole's 1e-5 rad)
+    s = s_pole + sign * h * np.arange(4)
+    qj, singular = axes_jet(m.kinematics, path.position(s), path.orientation(s))
+    assert singular.tolist() == [0]
+    tilt, c = qj[:, :, 3], qj[:, :, 4]
+    # the value: continuous with the points off the pole (extrapolated by a quadratic)
+    assert c[0, 0] == pytest.approx(3 * c[0, 1] - 3 * c[0, 2] + c[0, 3], abs=1e-6)
+    assert tilt[0, 0] == pytest.approx(0.0, abs=1e-9)
+    # the rates: second-order one-sided differences
+    for q in (c, tilt):
+        fd = (4 * q[0, 1] - q[0, 2] - 3 * q[0, 0]) / (2 * sign * h)
+        assert q[1, 0] == pytest.approx(fd, rel=1e-3, abs=1e-6)
+    assert abs(tilt[1, 0]) > 0.01   # the tilt leaves zero at a rate: no kink at the pole

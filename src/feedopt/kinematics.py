@@ -630,6 +630,44 @@ def _chain_jet(kin: Kinematics, tilt: np.ndarray, spin: np.ndarray) -> tuple[np.
     return M, d
 
 
+def _pole_end_limits(o: np.ndarray, tilt: np.ndarray, c: np.ndarray, singular: np.ndarray,
+                     lam: float) -> None:
+    r"""Tilt and C jets, in place, at the points where the tool axis sits on the pole but leaves
+    it (a segment starting or ending there): their limits from the side the axis moves on.
+
+    With :math:`d = s - s_p` and :math:`o_{xy} = d\,v(d)`, where v = o' + d o''/2 + d^2 o'''/6,
+    C is the angle of :math:`E v` and the tilt :math:`σ\,\mathrm{atan2}(|d| |v|, o_z)`: σ the
+    branch (the tilt's sign at the nearest point off the pole), E = ±1 whichever puts C closer
+    to that point's C, and :math:`|d| = σ E d`. Held instead (a neighbour's value, zero
+    derivatives), C would jump at the first servo sample and the tilt would start with a kink.
+    """
+    from . import jets
+
+    off = np.setdiff1d(np.arange(o.shape[1]), singular)
+    if off.size == 0:
+        return
+    for i in singular:
+        v = np.stack([o[1, i], 0.5 * o[2, i], o[3, i] / 3.0, np.zeros(3)])  # the jet of v
+        j = off[np.argmin(np.abs(off - i))]
+        sigma = float(np.sign(tilt[0, j]))
+        if not (np.hypot(v[0, 0], v[0, 1]) > 1e-12 and sigma != 0.0):
+            continue  # the axis stays on the pole: C stays held
+        best = None
+        for E in (1.0, -1.0):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cj = jets.atan2(E * v[:, 0:1], -E * v[:, 1:2])[:, 0]
+            if lam < 0:
+                cj = -cj
+            cj[0] += 2 * np.pi * np.round((c[0, j] - cj[0]) / (2 * np.pi))
+            if best is None or abs(cj[0] - c[0, j]) < abs(best[1][0] - c[0, j]):
+                best = (E, cj)
+        E, cj = best
+        r = jets.sqrt(jets.mul(v[:, 0:1], v[:, 0:1]) + jets.mul(v[:, 1:2], v[:, 1:2]))[:, 0]
+        w = sigma * E * np.array([0.0, r[0], 2.0 * r[1], 3.0 * r[2]])
+        c[:, i] = cj
+        tilt[:, i] = sigma * jets.atan2(w[:, None], o[:, i, 2:3])[:, 0]
+
+
 def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start=None,
              s: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Machine axes and their s-derivatives along a path: q, q', q'', q''' as (4, n, k).
@@ -674,6 +712,8 @@ def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start=None
     if inv.singular.size and plan is None:
         for arr in (tilt, c):
             arr[1:, inv.singular] = 0.0
+    if inv.singular.size:
+        _pole_end_limits(o, tilt, c, inv.singular, lam)
     M, d = _chain_jet(kin, tilt, c)
     xyz = _matvec_jet(M, P_jet) + d
     q = np.concatenate([xyz, tilt[..., None], c[..., None]], axis=-1)

@@ -21,6 +21,9 @@ from .path import PathSpline
 
 GRID_PER_SPAN = 6
 FACTOR = 0.5
+#: knot spans per jerk-limited tangential ramp (a_max / j_max of time at v_max): the feed has
+#: to be able to bend as fast as the tangential limits let it
+RAMP_SPANS = 5
 MIN_SPACING_MM = 0.25
 ROW_THRESHOLD = 0.5
 NONLOCAL_THRESHOLD, NONLOCAL_STRIDE = 0.3, 3
@@ -28,6 +31,10 @@ RHO_MAX = 0.5
 RHO_GROW = 1.5
 #: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
 POLISH_TOL = 1e-6
+#: share of the contour limits the servo-response model plans below: the model is the loops'
+#: own response, but sampled on the optimizer's grid (a ratio may peak REFINE_TOL above it
+#: between grid points) and continuous where the servo holds each command for a period
+RESPONSE_MARGIN = 0.005
 #: grid intervals checked at once for peaks between the grid points
 BETWEEN_PIECE = 4096
 #: points per grid interval (less one) that look for ratios peaking between grid points, the
@@ -131,9 +138,13 @@ class Problem:
 def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = None) -> float:
     """Control-point spacing from the path's length and curvature.
 
-    The feed has to follow the geometry: a quarter of the smallest length over which the
-    path turns (radius of curvature) or an axis changes its rate (|q'| / |q''| of every
-    axis, rotaries included), at least 8 spans per segment, between 0.05 and 5 mm.
+    The feed has to follow the geometry: half the smallest length over which the path turns
+    (radius of curvature) or an axis changes its rate (|q'| / |q''| of every axis, rotaries
+    included); and the limits: RAMP_SPANS spans in the distance a jerk-limited tangential
+    ramp takes at full feed (v_max a_max / j_max), so that the feed can fall and rise again as
+    steeply as the tangential limits let it (a smooth path's geometry alone would allow spans
+    of millimetres, over which the feed cannot shape itself to a contour limit). At least 8
+    spans per segment, between MIN_SPACING_MM and 5 mm.
     """
     from .kinematics import axes_jet
 
@@ -145,7 +156,9 @@ def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = 
         q1, q2 = np.abs(qj[1][:, k]).max(), np.abs(qj[2][:, k]).max()
         if q2 > 0 and q1 > 0:
             scale = min(scale, q1 / q2)
-    return float(np.clip(min(FACTOR * scale, path.length_mm / 8), MIN_SPACING_MM, 5.0))
+    t = machine.tangential
+    ramp = t.vmax * t.amax / t.jmax / RAMP_SPANS if t.jmax > 0 and np.isfinite(t.jmax) else np.inf
+    return float(np.clip(min(FACTOR * scale, ramp, path.length_mm / 8), MIN_SPACING_MM, 5.0))
 
 
 def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: float | None = None,
@@ -185,6 +198,8 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     Bq = basis_matrices(knots, xq)[0]
     has_cap = bool(np.isfinite(cap).any())
     cons = build_constraints(machine, programmed_feed=programmed_feed and has_cap)
+    if any(getattr(c, "nonlocal_", False) for c in cons):
+        geom.scale_position[:] = geom.scale_orientation[:] = 1.0 - RESPONSE_MARGIN
     n = knots.size - FEED_DEGREE - 1
     # Each grid row touches FEED_DEGREE + 1 consecutive control points: keep the three design
     # matrices as dense bands, so linearised constraint rows are assembled with numpy alone.

@@ -17,6 +17,11 @@ from . import jets
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(10)
 #: default bound on how far the spline may leave the CL polyline [mm]
 DEFAULT_PATH_TOL_MM = 0.005
+#: a chord between two points of a smoothly curving stretch may also bulge by its sagitta, up to
+#: this much [mm] (a CAM finishing chordal tolerance; see :func:`chord_allowance`)
+SAGITTA_CAP_MM = 0.010
+#: slack on the sagitta for the spline's own departure from the circle through the points
+SAGITTA_SLACK = 1.25
 _NEWTON_ITERS = 8
 
 
@@ -202,7 +207,8 @@ def fit_path(P_mm: np.ndarray, O: np.ndarray | None = None, smoothing_mm: float 
     grade : insert points on chords so the spline stays within ``tol_mm`` of the CL polyline
         (see :func:`grade_points`); where a first fit still leaves it, the spacing there is
         halved and the fit repeated (at most three times).
-    tol_mm : how far the spline may leave the CL polyline; None only grades chord lengths.
+    tol_mm : how far the spline may leave the CL polyline, beyond the sagitta of chords on a
+        smoothly curving stretch (:func:`chord_allowance`); None only grades chord lengths.
     """
     P = np.asarray(P_mm, dtype=float)
     if O is not None:
@@ -210,13 +216,14 @@ def fit_path(P_mm: np.ndarray, O: np.ndarray | None = None, smoothing_mm: float 
     if not grade or smoothing_mm:
         return _fit(P, O, np.arange(P.shape[0]), smoothing_mm)
     spacing = np.full(P.shape[0], np.inf)
+    allowed = chord_allowance(P, tol_mm) if tol_mm else None
     for _ in range(4):
         Pg, Og, orig = grade_points(P, O, spacing_mm=spacing)
         path = _fit(Pg, Og, orig, None)
         if not tol_mm or P.shape[0] < 3:
             return path
         dev = polyline_deviation(path, P)
-        bad = dev > tol_mm
+        bad = dev > allowed
         if not bad.any():
             return path
         # Off the line at a kink the deviation scales with the local spacing (about
@@ -224,11 +231,42 @@ def fit_path(P_mm: np.ndarray, O: np.ndarray | None = None, smoothing_mm: float 
         gaps = np.linalg.norm(np.diff(Pg, axis=0), axis=1)
         local = np.minimum(gaps[np.maximum(orig - 1, 0)], gaps[np.minimum(orig, gaps.size - 1)])
         factor = np.full(P.shape[0], np.inf)
-        shrink = np.clip(0.7 * tol_mm / np.maximum(dev, 1e-300), 0.02, 0.7)
+        shrink = np.clip(0.7 * allowed / np.maximum(dev, 1e-300), 0.02, 0.7)
         factor[:-1] = np.where(bad, shrink, np.inf)
         factor[1:] = np.minimum(factor[1:], np.where(bad, shrink, np.inf))
         spacing = np.minimum(spacing, local * factor)
     return path
+
+
+def chord_allowance(P_mm: np.ndarray, tol_mm: float) -> np.ndarray:
+    r"""How far the spline may leave each chord of the CL polyline [mm].
+
+    A CAM system writes points *on* the surface and accepts the chord between two of them
+    within its chordal tolerance: where the points curve smoothly, the surface (and a smooth
+    spline through the points) bulges from the chord by about its sagitta,
+
+    .. math:: \delta_i = L_i^2 \kappa_i / 8,
+
+    with :math:`\kappa_i` the smaller of the curvatures of the circles through the chord's end
+    points and their neighbours. Pulling the spline onto the chord there would put a kink in
+    the motion at every point (jerk spikes in the rotary axes) and take it *off* the surface.
+    So each chord allows ``tol_mm`` plus ``SAGITTA_SLACK`` times its sagitta, the sagitta at
+    most ``SAGITTA_CAP_MM``. A straight chord next to a bend (curvature 0 at one end: a CAM
+    line meeting an arc, linear output with kinks) keeps ``tol_mm`` alone.
+    """
+    P = np.asarray(P_mm, dtype=float)
+    n = P.shape[0]
+    if n < 3:
+        return np.full(max(n - 1, 0), tol_mm)
+    a, b = P[1:-1] - P[:-2], P[2:] - P[1:-1]
+    la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, P[2:] - P[:-2]))
+    area2 = np.linalg.norm(np.cross(a, b), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.nan_to_num(2.0 * area2 / (la * lb * lc))
+    kappa = np.concatenate([kappa[:1], kappa, kappa[-1:]])  # the end points: their neighbour's
+    L = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    sag = L ** 2 * np.minimum(kappa[:-1], kappa[1:]) / 8.0
+    return tol_mm + np.minimum(SAGITTA_SLACK * sag, SAGITTA_CAP_MM)
 
 
 def _fit(P: np.ndarray, O: np.ndarray | None, orig: np.ndarray, smoothing_mm: float | None

@@ -41,7 +41,7 @@ _CHUNK_DECAY = 500.0
 _PHI_TAYLOR = 1.0
 _H_FLOOR = 1e-12
 #: times after a segment's stop at which the model looks at the loops' overshoot
-TAIL_POINTS = 48
+TAIL_POINTS = 192
 
 
 @dataclass(frozen=True)

@@ -170,7 +170,8 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
         # model fidelity: predicted (analytic) against simulated contour error along the path
         pred = sc.predictions().get("contour_position")
         if pred is not None and not getattr(sc, "rotary", False):
-            pred_mm = pred * machine.contour_position_mm
+            # (ratios are against the limits the optimizer used: their local factors back in)
+            pred_mm = pred * sc.problem.geom.scale_position * machine.contour_position_mm
             sim_grid = rp[-1] * machine.contour_position_mm
             hit = sim_grid > 0
             diff = sim_grid[hit] - pred_mm[hit]

@@ -130,7 +130,7 @@ _RUN_OPTIONS = [
                  show_default=True, help="Optimise the feed, or run each segment at constant feed."),
     click.option("--ignore-programmed-feed", is_flag=True, help="Do not cap the feed at the program's F/FEDRAT."),
     click.option("--knot-spacing", "knot_spacing_mm", type=click.FloatRange(min=0, min_open=True), default=None,
-                 help="Control-point spacing of the feed spline [mm] (default: from path curvature)."),
+                 help="Control-point spacing of the feed spline [mm] (default: from path curvature and the tangential limits)."),
     click.option("--smoothing", "smoothing_mm", type=click.FloatRange(min=0, min_open=True), default=None,
                  help="Fit a smoothing spline within about this RMS tolerance [mm] instead of interpolating."),
     click.option("--corner-angle", "corner_angle_deg", type=click.FloatRange(min=0, max=180), default=20.0,
