@@ -712,7 +712,8 @@ def axes_jet(kin: Kinematics, P_jet: np.ndarray, O_jet: np.ndarray, c_start=None
     if inv.singular.size and plan is None:
         for arr in (tilt, c):
             arr[1:, inv.singular] = 0.0
-    if inv.singular.size:
+    if inv.singular.size and plan is None:
+        # (with a plan, the points on the pole are its crossings, whose C the plan models)
         _pole_end_limits(o, tilt, c, inv.singular, lam)
     M, d = _chain_jet(kin, tilt, c)
     xyz = _matvec_jet(M, P_jet) + d
