@@ -18,6 +18,7 @@ from feedopt.simulate import axis_response, closest_points, simulate_segment
 
 ROOT = Path(__file__).resolve().parents[1]
 XY = ROOT / "configs" / "thesis-2axis.yaml"
+AC = ROOT / "configs" / "thesis-5axis-ac.yaml"
 
 
 def matched_xy():
@@ -204,3 +205,39 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
     assert one.axis_ratio["jerk"].max() == pytest.approx(max(one.drive_ratio["jerk"]), rel=1e-12)
     # a bin holds B samples: the bins' maxima are the samples' maxima
     assert one.contour_mm.size == -(-one.n_samples // B)
+
+
+@pytest.mark.parametrize("case", ["thesis", "underdamped", "feedthrough", "repeated"])
+def test_loops_match_a_state_space_zoh_simulation(case):
+    # the loops' modal ZOH form against scipy.signal's state-space ZOH run step by step
+    # (independent: tf2ss + cont2discrete + dlsim), on a random smooth command run in chunks
+    from dataclasses import replace
+
+    from scipy import signal
+
+    from feedopt.simulate import _Loops, zoh_modes
+
+    m = load_machine(AC)
+    ax = m.axes[0]
+    num, den = {"thesis": (ax.num, ax.den),
+                "underdamped": ((400.0, 4e4), (1.0, 30.0, 400.0, 4e4)),      # a lightly damped pair
+                "feedthrough": ((0.1, 40.0, 300.0), (1.0, 45.0, 300.0)),     # proper, D != 0
+                "repeated": ((100.0, 1000.0), (1.0, 20.0, 200.0, 1000.0))}[case]
+    if case == "repeated":
+        num, den = (1000.0,), tuple(np.poly([-10.0, -10.0, -10.0]))          # a triple pole
+    assert (zoh_modes(num, den, m.servo_period_s) is None) == (case == "repeated")
+    mach = replace(m, axes=(replace(ax, num=tuple(num), den=tuple(den)),) + tuple(m.axes[1:]))
+    dt = m.servo_period_s
+    t = np.arange(0, 0.8, dt)
+    rng = np.random.default_rng(3)
+    u = sum(a * np.sin(w * t + p) for a, w, p in zip(rng.uniform(0.5, 2, 4), rng.uniform(1, 60, 4),
+                                                    rng.uniform(0, 6, 4)))
+    q = np.column_stack([u + 7.0] + [np.full_like(t, 1.0)] * (len(m.axes) - 1))
+    loops = _Loops(mach, q[0])
+    y = np.vstack([loops.step(q[a:a + 1000]) for a in range(0, t.size, 1000)])[:, 0]
+    sysd = signal.cont2discrete(signal.tf2ss(num, den), dt, method="zoh")
+    _, y_ref, _ = signal.dlsim(signal.dlti(*sysd[:4], dt=dt), q[:, 0] - q[0, 0])
+    y_ref = y_ref[:, 0] + q[0, 0]
+    scale = np.abs(q[:, 0] - y_ref).max()    # the tracking error the simulation is after
+    # (a repeated pole runs scipy's transfer-function form, whose poles near z = 1 cost digits)
+    assert np.abs(y - y_ref).max() < (1e-6 if case == "repeated" else 1e-9) * max(scale, 1.0)

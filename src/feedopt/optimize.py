@@ -22,8 +22,11 @@ from .path import PathSpline
 GRID_PER_SPAN = 6
 FACTOR = 0.5
 #: knot spans per jerk-limited tangential ramp (a_max / j_max of time at v_max): the feed has
-#: to be able to bend as fast as the tangential limits let it
-RAMP_SPANS = 5
+#: to be able to bend about as fast as the tangential limits let it
+RAMP_SPANS = 2.5
+#: spans a segment gets at least (two of the response model's optimizer windows): on a short
+#: segment finer knots cost little, and its ramps are much of its time
+MIN_SPANS = 120
 MIN_SPACING_MM = 0.25
 ROW_THRESHOLD = 0.5
 NONLOCAL_THRESHOLD, NONLOCAL_STRIDE = 0.3, 3
@@ -141,10 +144,10 @@ def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = 
     The feed has to follow the geometry: half the smallest length over which the path turns
     (radius of curvature) or an axis changes its rate (|q'| / |q''| of every axis, rotaries
     included); and the limits: RAMP_SPANS spans in the distance a jerk-limited tangential
-    ramp takes at full feed (v_max a_max / j_max), so that the feed can fall and rise again as
-    steeply as the tangential limits let it (a smooth path's geometry alone would allow spans
-    of millimetres, over which the feed cannot shape itself to a contour limit). At least 8
-    spans per segment, between MIN_SPACING_MM and 5 mm.
+    ramp takes at full feed (v_max a_max / j_max), so that the feed can fall and rise again
+    about as steeply as the tangential limits let it (a smooth path's geometry alone would
+    allow spans of millimetres, over which the feed cannot shape itself to a contour limit).
+    At least MIN_SPANS spans per segment, between MIN_SPACING_MM and 5 mm.
     """
     from .kinematics import axes_jet
 
@@ -158,7 +161,7 @@ def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = 
             scale = min(scale, q1 / q2)
     t = machine.tangential
     ramp = t.vmax * t.amax / t.jmax / RAMP_SPANS if t.jmax > 0 and np.isfinite(t.jmax) else np.inf
-    return float(np.clip(min(FACTOR * scale, ramp, path.length_mm / 8), MIN_SPACING_MM, 5.0))
+    return float(np.clip(min(FACTOR * scale, ramp, path.length_mm / MIN_SPANS), MIN_SPACING_MM, 5.0))
 
 
 def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: float | None = None,

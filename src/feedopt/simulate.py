@@ -101,8 +101,8 @@ def settling_time_s(machine: Machine) -> float:
 
 
 def zoh_modes(num, den, dt: float):
-    r"""Zero-order-hold discretisation of G(s) = num/den in modal form, or None where G has a
-    repeated pole (then scipy.signal's transfer-function form is used).
+    r"""Zero-order-hold discretisation of G(s) = num/den in modal form, or None where G has
+    (nearly) repeated poles (then scipy.signal's transfer-function form is used).
 
     With the partial fractions :math:`G(s) = D + \sum_i r_i / (s - p_i)`, every mode obeys
     :math:`\dot x_i = p_i x_i + u`, and a command held over one period gives exactly
@@ -125,7 +125,8 @@ def zoh_modes(num, den, dt: float):
     p = np.roots(den).astype(complex)
     if p.size > 1:
         gap = np.abs(p[:, None] - p[None, :])[~np.eye(p.size, dtype=bool)]
-        if gap.min() <= 1e-6 * max(float(np.abs(p).max()), 1e-300):
+        # (near-repeated poles have huge residues of opposite signs: their sum loses digits)
+        if gap.min() <= 1e-3 * max(float(np.abs(p).max()), 1e-300):
             return None
     r = np.polyval(num, p) / np.polyval(np.polyder(den), p) if num.size else np.zeros_like(p)
     z = p * dt
@@ -214,7 +215,8 @@ class _Loops:
                 uu = u[pad_lo:stop]
                 # x[k], k = 0..n (x[0] the state carried over): y[k] takes x[k]
                 x = scan.run(uu[:, None] * gain, x0)
-                out[:, j] = D * uu + (x[:-1] @ r).real + self.q0[j]
+                # (a sum, not BLAS: its order, and so the last bits, must not depend on threads)
+                out[:, j] = D * uu + (x[:-1] * r).real.sum(axis=1) + self.q0[j]
                 f[5] = x[-1]
         return out
 
