@@ -29,7 +29,11 @@ RAMP_SPANS = 2.5
 MIN_SPANS = 120
 MIN_SPACING_MM = 0.25
 ROW_THRESHOLD = 0.5
-NONLOCAL_THRESHOLD, NONLOCAL_STRIDE = 0.3, 3
+#: the response model's rows start at this ratio: a step of the trust region (h up by at most
+#: RHO_MAX, the feed by 31%) raises an error growing like f^2 by at most 1.72x, so a point
+#: further from its limit cannot reach it in one step (and a step that breaks one anyway
+#: gets that point's row and is solved again)
+NONLOCAL_THRESHOLD, NONLOCAL_STRIDE = 0.5, 3
 RHO_MAX = 0.5
 RHO_GROW = 1.5
 #: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
@@ -509,7 +513,7 @@ class _Window:
                     z = sign * y
                     # Between the uniform points the path's own points only add a row where
                     # they peak: elsewhere their rows nearly repeat their neighbours'.
-                    zp = np.pad(z, 1, mode="edge")
+                    zp = np.concatenate([z[:1], z, z[-1:]])  # (np.pad costs 30x more)
                     peak = (z >= zp[:-2]) & (z >= zp[2:])
                     if r.jac is not None:
                         # A filtered error moves wherever a step changes the motion before it,
