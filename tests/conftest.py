@@ -5,6 +5,10 @@ from pathlib import Path
 
 import pytest
 
+# before anything imports numpy: feedopt sets one BLAS thread (as the command runs), so that
+# in-process runs and --jobs workers round alike
+import feedopt  # noqa: F401
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
