@@ -227,7 +227,8 @@ def fit_warnings(segs: list[Segment], machine: Machine) -> list[str]:
     for sg in segs:
         if sg.singular_lines:
             out.append(f"tool axis vertical (A/B = 0 singularity) near line {sg.singular_lines[0]}: "
-                       "C held there")
+                       "C held there (where a segment starts or ends on the pole, C follows the "
+                       "direction the tool axis leaves or reaches it)")
     return out
 
 
