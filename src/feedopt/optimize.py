@@ -604,7 +604,8 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             if rho < 1e-3:
                 break
             continue
-        if -float(grad @ res.x) <= 0.1 * tol * T:
+        predicted = -float(grad @ res.x)
+        if predicted <= 0.1 * tol * T:
             # The linear model finds no descent in the trust region, and d = 0 stays feasible
             # in any smaller one: a smaller region cannot find one either.
             break
@@ -643,6 +644,11 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         else:
             rho *= 0.5
             if rho < 1e-3:
+                break
+            # a rejected step that promised less than tol counts as a small one: shrinking the
+            # region further would only buy less than that (the tail of a converged window)
+            small = small + 1 if predicted < tol * T else 0
+            if small >= 2:
                 break
     return coef
 
