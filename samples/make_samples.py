@@ -90,19 +90,10 @@ def blade_poses(n=61):
 
 def write_blade():
     P, O = blade_poses()
-    rows = ["x,y,z,i,j,k,feed_mm_min"] + [
-        f"{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{o[0]:.9f},{o[1]:.9f},{o[2]:.9f},3000" for p, o in zip(P, O)]
-    (HERE / "ac5_blade.csv").write_text("\n".join(rows) + "\n")
+    write_csv("ac5_blade.csv", P, O)
     q = Kinematics("ac-table", (0.0, 0.0)).inverse(P, O).q
-    g = ["%", "(ac5_blade: 5-axis sweep, tool tilt 8-32 deg, for configs/thesis-5axis-ac.yaml)",
-         "(machine axes X Y Z A C of the A-C table; made by samples/make_samples.py)",
-         "G21 G90 G94 G17", "T1 M6", "S12000 M3",
-         f"G0 X{q[0, 0]:.6f} Y{q[0, 1]:.6f} Z{q[0, 2] + 10:.6f} A{np.degrees(q[0, 3]):.6f} C{np.degrees(q[0, 4]):.6f}",
-         f"G0 Z{q[0, 2]:.6f}", "G1 F3000"]
-    for r in q[1:]:
-        g.append(f"X{r[0]:.6f} Y{r[1]:.6f} Z{r[2]:.6f} A{np.degrees(r[3]):.6f} C{np.degrees(r[4]):.6f}")
-    g += ["M5", "M30", "%"]
-    (HERE / "ac5_blade.ngc").write_text("\n".join(g) + "\n")
+    write_ngc("ac5_blade.ngc", q, ["(ac5_blade: 5-axis sweep, tool tilt 8-32 deg, for configs/thesis-5axis-ac.yaml)",
+                                   "(machine axes X Y Z A C of the A-C table; made by samples/make_samples.py)"])
     apt = ["PARTNO/AC5 BLADE SAMPLE", "$$ made by samples/make_samples.py", "UNITS/MM", "MULTAX",
            "LOADTL/1", "SPINDL/12000,RPM,CLW", "RAPID",
            f"GOTO/{P[0, 0]:.6f},{P[0, 1]:.6f},{P[0, 2]:.6f},$",
@@ -128,21 +119,27 @@ def write_csv(name, P, O, feed=3000):
     (HERE / name).write_text("\n".join(rows) + "\n")
 
 
+def write_ngc(name, q, comments):
+    """A G-code program of machine axes X Y Z A C (q in mm and rad), from 10 mm above the first
+    point, at F3000."""
+    g = ["%", *comments, "G21 G90 G94 G17", "T1 M6", "S12000 M3",
+         f"G0 X{q[0, 0]:.6f} Y{q[0, 1]:.6f} Z{q[0, 2] + 10:.6f} A{np.degrees(q[0, 3]):.6f} C{np.degrees(q[0, 4]):.6f}",
+         f"G0 Z{q[0, 2]:.6f}", "G1 F3000"]
+    for r in q[1:]:
+        g.append(f"X{r[0]:.6f} Y{r[1]:.6f} Z{r[2]:.6f} A{np.degrees(r[3]):.6f} C{np.degrees(r[4]):.6f}")
+    g += ["M5", "M30", "%"]
+    (HERE / name).write_text("\n".join(g) + "\n")
+
+
 def write_hemisphere():
     P, O = hemisphere_poses()
     write_csv("ac5_hemisphere_head.csv", P, O)
     # machine axes of configs/demo-5axis-ac-head.yaml: pivot 120 mm above the tip
     kin = Kinematics("ac-head", chain=preset_chain("ac-head", tool_length_mm=120.0))
     q = kin.inverse(P, O).q
-    g = ["%", "(ac5_hemisphere_head: spiral over a 20 mm hemisphere, tool axis from vertical to horizontal)",
-         "(machine axes X Y Z A C of configs/demo-5axis-ac-head.yaml, pivot 120 mm; made by samples/make_samples.py)",
-         "G21 G90 G94 G17", "T1 M6", "S12000 M3",
-         f"G0 X{q[0, 0]:.6f} Y{q[0, 1]:.6f} Z{q[0, 2] + 10:.6f} A{np.degrees(q[0, 3]):.6f} C{np.degrees(q[0, 4]):.6f}",
-         f"G0 Z{q[0, 2]:.6f}", "G1 F3000"]
-    for r in q[1:]:
-        g.append(f"X{r[0]:.6f} Y{r[1]:.6f} Z{r[2]:.6f} A{np.degrees(r[3]):.6f} C{np.degrees(r[4]):.6f}")
-    g += ["M5", "M30", "%"]
-    (HERE / "ac5_hemisphere_head.ngc").write_text("\n".join(g) + "\n")
+    write_ngc("ac5_hemisphere_head.ngc", q, [
+        "(ac5_hemisphere_head: spiral over a 20 mm hemisphere, tool axis from vertical to horizontal)",
+        "(machine axes X Y Z A C of configs/demo-5axis-ac-head.yaml, pivot 120 mm; made by samples/make_samples.py)"])
 
 
 def write_cone():

@@ -33,7 +33,7 @@ from math import factorial
 import numpy as np
 
 from .errors import FeedoptError
-from .servo import error_polynomials
+from .servo import error_polynomials, partial_fractions
 
 #: |Re p| * duration per chunk of the linear scan (keeps exp() within float range)
 _CHUNK_DECAY = 500.0
@@ -68,16 +68,11 @@ def axis_modes(num, den) -> AxisModes:
     p = en[:-1]
     if abs(p[-1]) <= 1e-12 * scale:
         order, p = 2, p[:-1]
-    poles = np.roots(den)
-    if poles.size > 1:
-        dist = np.abs(poles[:, None] - poles[None, :])
-        gap = np.min(dist[~np.eye(poles.size, dtype=bool)])
-        if gap <= 1e-7 * np.max(np.abs(poles)):
-            raise FeedoptError("the closed loop has a repeated pole: the response model needs distinct "
-                               "poles (use --tracking-model series)")
-    dden = np.polyder(den)
-    residues = np.polyval(p, poles) / np.polyval(dden, poles)
-    return AxisModes(poles.astype(complex), residues.astype(complex), order, float(static))
+    poles, residues, gap = partial_fractions(p, den)
+    if gap <= 1e-7:
+        raise FeedoptError("the closed loop has a repeated pole: the response model needs distinct "
+                           "poles (use --tracking-model series)")
+    return AxisModes(poles, residues.astype(complex), order, float(static))
 
 
 def _real_if_close(z: np.ndarray) -> np.ndarray:

@@ -85,6 +85,23 @@ def poles(den: np.ndarray) -> np.ndarray:
     return r[np.argsort(r.real)]
 
 
+def partial_fractions(numer, den) -> tuple[np.ndarray, np.ndarray, float]:
+    r"""Poles :math:`p_i` of den and residues :math:`r_i` of a strictly proper numer/den,
+    :math:`\mathrm{numer}/\mathrm{den} = \sum_i r_i / (s - p_i)` (simple poles), and the
+    smallest distance between two poles relative to the largest pole (inf for one pole): where
+    that is small the residues grow huge and of opposite signs, and callers refuse or fall back.
+    """
+    den = np.asarray(den, dtype=float)
+    p = np.roots(den).astype(complex)
+    gap = np.inf
+    if p.size > 1:
+        dist = np.abs(p[:, None] - p[None, :])[~np.eye(p.size, dtype=bool)]
+        gap = float(dist.min() / max(float(np.abs(p).max()), 1e-300))
+    numer = np.atleast_1d(np.asarray(numer, dtype=float))
+    r = np.polyval(numer, p) / np.polyval(np.polyder(den), p) if numer.size else np.zeros_like(p)
+    return p, r, gap
+
+
 def is_stable(den: np.ndarray) -> bool:
     """True when every pole has a negative real part."""
     return bool(np.all(poles(den).real < 0))

@@ -121,14 +121,11 @@ def zoh_modes(num, den, dt: float):
     if num.size == den.size:
         D = float(num[0])
         num = np.polysub(num, D * den)
-    num = np.trim_zeros(num, "f")
-    p = np.roots(den).astype(complex)
-    if p.size > 1:
-        gap = np.abs(p[:, None] - p[None, :])[~np.eye(p.size, dtype=bool)]
-        # (near-repeated poles have huge residues of opposite signs: their sum loses digits)
-        if gap.min() <= 1e-3 * max(float(np.abs(p).max()), 1e-300):
-            return None
-    r = np.polyval(num, p) / np.polyval(np.polyder(den), p) if num.size else np.zeros_like(p)
+    from .servo import partial_fractions
+
+    p, r, gap = partial_fractions(np.trim_zeros(num, "f"), den)
+    if gap <= 1e-3:
+        return None  # (near-repeated poles: residues of opposite signs whose sum loses digits)
     z = p * dt
     small = np.abs(z) <= 1e-8
     gain = np.where(small, dt * (1 + 0.5 * z), np.expm1(z) / np.where(small, 1.0, p))

@@ -124,6 +124,28 @@ def _warn(warnings, quiet: bool) -> None:
         click.echo(f"feedopt: warning: {w}", err=True)
 
 
+def _write(path, text: str) -> None:
+    """Write one output atomically (io.atomic); an OS error becomes the one-line error that
+    names the file."""
+    from ..io.atomic import atomic_write_text
+
+    try:
+        atomic_write_text(path, text)
+    except OSError as exc:
+        raise FeedoptError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def _emit(result: dict, warnings, quiet: bool, as_json: bool) -> bool:
+    """Warnings to stderr, and with --json the result to stdout; True when the command should
+    go on to print its tables (neither --quiet nor --json)."""
+    from ..io.reports import dumps
+
+    _warn(warnings, quiet)
+    if as_json:
+        click.echo(dumps(result))
+    return not (quiet or as_json)
+
+
 
 _RUN_OPTIONS = [
     click.option("--schedule", type=click.Choice(["optimized", "constant"]), default="optimized",

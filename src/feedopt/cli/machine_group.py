@@ -4,7 +4,7 @@ from __future__ import annotations
 import click
 
 from ..errors import FeedoptError
-from .common import _fail, _warn
+from .common import _fail, _warn, _write
 
 
 @click.group("machine")
@@ -43,7 +43,7 @@ def from_linuxcnc(config, output, jerk_from_accel_s, contour_um, contour_mrad, s
       feedopt machine from-linuxcnc xyzac-trt.ini -o xyzac.yaml --jerk-from-accel 0.05 \\
           --contour-um 20 --contour-mrad 1 --servo-from identified.yaml
     """
-    from ..io.linuxcnc import machine_from_linuxcnc, write_text_file
+    from ..io.linuxcnc import machine_from_linuxcnc
 
     try:
         if servo_from is not None:
@@ -52,10 +52,7 @@ def from_linuxcnc(config, output, jerk_from_accel_s, contour_um, contour_mrad, s
             load_machine(servo_from)          # its own errors, with its file and line
         draft = machine_from_linuxcnc(config, jerk_from_accel_s, contour_um, contour_mrad, servo_from)
         if output:
-            try:
-                write_text_file(output, draft.text)
-            except OSError as exc:
-                raise FeedoptError(f"{output}: cannot write: {exc.strerror or exc}") from None
+            _write(output, draft.text)
     except FeedoptError as exc:
         _fail(exc)
     _warn(draft.warnings, quiet)

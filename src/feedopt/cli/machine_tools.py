@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from ..errors import FeedoptError
-from .common import _column, _fail, _machine_option, _out, _table, _warn
+from .common import _column, _emit, _fail, _machine_option, _out, _table, _write
 
 
 @click.command()
@@ -26,7 +26,6 @@ def validate(machine_file, as_json, quiet):
     """
     import math
 
-    from ..io.reports import dumps
     from ..machine import load_machine
 
     if machine_file is None:
@@ -52,10 +51,7 @@ def validate(machine_file, as_json, quiet):
             "warnings": list(m.warnings), "valid": True}
     if m.kinematics.chain is not None:
         info["chain"] = m.kinematics.chain.describe()
-    _warn(m.warnings, quiet)
-    if as_json:
-        click.echo(dumps(info))
-    if quiet or as_json:
+    if not _emit(info, m.warnings, quiet, as_json):
         return
     c = _out()
     c.print(f"{machine_file}: valid. {m.name}, {m.kinematics.kind}, servo period "
@@ -144,8 +140,6 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
     """
     from ..errors import InputError
     from ..identify import identified_machine_yaml, identify_axes, read_log, report
-    from ..io.atomic import atomic_write_text
-    from ..io.reports import dumps
     from ..machine import load_machine, parse_machine
 
     try:
@@ -167,17 +161,11 @@ def identify(log_path, machine_path, output, axes, time_column, ref_suffix, act_
             except InputError as exc:
                 raise FeedoptError(f"the identified model does not make a valid machine file ({exc.message}); "
                                    "nothing written: try --model series or another --tf-order") from None
-            try:
-                atomic_write_text(output, text)
-            except OSError as exc:
-                raise FeedoptError(f"{output}: cannot write: {exc.strerror or exc}") from None
+            _write(output, text)
     except FeedoptError as exc:
         _fail(exc)
     rep = report(log, results, machine, output)
-    _warn(rep["warnings"], quiet)
-    if as_json:
-        click.echo(dumps(rep))
-    if quiet or as_json:
+    if not _emit(rep, rep["warnings"], quiet, as_json):
         return
 
     c = _out()
@@ -280,8 +268,6 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
     import math
 
     from ..identify import excitation, excitation_csv, excitation_program
-    from ..io.atomic import atomic_write_text
-    from ..io.reports import dumps
     from ..machine import load_machine
 
     try:
@@ -295,12 +281,9 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
                          block_period_s, limit_fraction, axis_precision)
         program = excitation_program(exc, machine, machine_path)
         table = excitation_csv(exc) if csv_path else None
-        try:
-            if table is not None:
-                atomic_write_text(csv_path, table)
-            atomic_write_text(output, program)
-        except OSError as exc_:
-            raise FeedoptError(f"cannot write: {exc_.strerror or exc_} ({exc_.filename})") from None
+        if table is not None:
+            _write(csv_path, table)
+        _write(output, program)
     except FeedoptError as exc_:
         _fail(exc_)
     sweeps = []
@@ -314,10 +297,7 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
     rep = {"machine": machine_path, "output": output, "csv": csv_path, "blocks": blocks,
            "duration_s": float(exc.t_s[-1]), "block_period_s": exc.block_period_s, "sweeps": sweeps,
            "warnings": list(exc.warnings)}
-    _warn(rep["warnings"], quiet)
-    if as_json:
-        click.echo(dumps(rep))
-    if quiet or as_json:
+    if not _emit(rep, rep["warnings"], quiet, as_json):
         return
     t = _table(f"excitation for {machine.name}: {rep['duration_s']:.2f} s, "
                f"{exc.block_period_s * 1000:g} ms blocks")

@@ -7,7 +7,7 @@ import sys
 import click
 
 from ..errors import FeedoptError
-from .common import (_column, _fail, _input_options, _make_run_options, _out, _run_options, _StageProgress, _table,
+from .common import (_column, _fail, _write, _input_options, _make_run_options, _out, _run_options, _StageProgress, _table,
                      _warn)
 
 
@@ -132,7 +132,6 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, report_path, upda
       feedopt verify out/ac5_blade.summary.json
       feedopt verify out/ac5_blade.summary.json -m slower-servo.yaml --out what-if.json
     """
-    from ..io.atomic import atomic_write_text
     from ..io.reports import dumps, verify_report, verify_report_path
     from ..pipeline import verify_run
 
@@ -149,10 +148,7 @@ def verify(summary_path, machine_path, end_overshoot_limit_mm, report_path, upda
             target = report_path or verify_report_path(summary_path)
             targets.append((target, dumps(verify_report(summary, summary_path)) + "\n"))
         for target, text in targets:
-            try:
-                atomic_write_text(target, text)
-            except OSError as exc:
-                raise FeedoptError(f"{target}: cannot write: {exc.strerror or exc}") from None
+            _write(target, text)
     except FeedoptError as exc:
         _fail(exc)
     ver = summary["verified"]

@@ -656,11 +656,3 @@ def machine_from_linuxcnc(ini_path: str | Path, jerk_from_accel_s: float | None 
         cx.warnings.append(f"{src}: the HAL files {', '.join(hal)} are not read: a {module} pin they set "
                            "overrides the geometry written (from the INI's HALCMD lines or LinuxCNC's defaults)")
     return MachineDraft("\n".join(L) + "\n", kind, tuple(cx.placeholders), tuple(cx.warnings))
-
-
-def write_text_file(path: str | Path, text: str) -> None:
-    """The machine file, written as every feedopt output is (io.atomic: temp file, rename,
-    the process's normal file mode)."""
-    from .atomic import atomic_write_text
-
-    atomic_write_text(path, text)
