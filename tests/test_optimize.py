@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from feedopt.feed import FeedSpline, feed_knots, feed_time_law, scurve_ramp
+from feedopt.feed import FEED_DEGREE, FeedSpline, feed_knots, feed_time_law, scurve_ramp
 from feedopt.machine import parse_machine
 from feedopt.optimize import optimize_segment
 from feedopt.schedule import feed_cap_function
@@ -63,6 +63,27 @@ def test_programmed_feed_caps():
     s = np.linspace(0, 60, 601)
     assert np.all(feed.feed(s) <= cap(s) * (1 + 1e-9))
     assert feed.feed(np.array([45.0]))[0] > 30.0
+
+
+def test_programmed_feed_step_down_is_met_late():
+    # F600 then F120 at s = 30: the jerk-limited fall from 10 to 2 mm/s takes
+    # (10 + 2) / 2 * 2 sqrt(8 / 50000) = 0.15 mm, so the feed may stay near 10 mm/s until a
+    # couple of knot spans (0.5 mm each) before the step; a cap imposed through every
+    # control point's support would hold it to 2 mm/s from three spans out (1.5 mm)
+    m = xyz_machine()
+    path = fit_path(np.c_[np.linspace(0, 60, 7), np.zeros(7), np.zeros(7)])
+    cap = feed_cap_function(np.array([0.0, 30.0, path.length_mm]), np.array([600.0, 120.0]))
+    feed, prob = optimize_segment(path, m, feed_cap_mm_s=cap)
+    assert prob.knots[FEED_DEGREE + 1] - prob.knots[FEED_DEGREE] == pytest.approx(0.5)
+    s = np.linspace(0, 60, 60001)
+    assert np.all(feed.feed(s) <= cap(s) * (1 + 1e-9))
+    assert feed.feed(np.array([29.0]))[0] > 8.0
+    # against the time-optimal profile: S-curves 0 -> 10, 10 -> 2 (ending at s = 30), 2 -> 0
+    t_up, d_up = 2 * np.sqrt(10 / 5e4), 10 * np.sqrt(10 / 5e4)
+    t_mid, d_mid = 2 * np.sqrt(8 / 5e4), 6 * 2 * np.sqrt(8 / 5e4)
+    t_end, d_end = 2 * np.sqrt(2 / 5e4), 2 * np.sqrt(2 / 5e4)
+    t_opt = t_up + (30 - d_up - d_mid) / 10 + t_mid + (30 - d_end) / 2 + t_end
+    assert t_opt <= feed_time_law(feed, m.servo_period_s).duration_s <= 1.03 * t_opt
 
 
 def test_time_law_against_quadrature():

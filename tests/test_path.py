@@ -161,3 +161,62 @@ def test_smooth_points_keep_the_curve_not_the_chords():
     np.testing.assert_allclose(allow, 0.005 + 1.25 * sag, rtol=1e-3)
     line = np.vstack([P, P[-1] + np.c_[-np.arange(1.0, 4.0), np.zeros(3), np.zeros(3)]])  # on along the tangent
     assert chord_allowance(line, 0.005)[-3:] == pytest.approx([0.005] * 3)
+
+
+def _quantised_arc_with_tiny_blocks(tiny_every=5, tiny_mm=0.008, R=20.0, step_mm=0.5):
+    """CAM-like output on an R20 arc with a tilting tool: 1 um and 0.001 deg resolution, and
+    after every ``tiny_every``-th point a block ``tiny_mm`` long (as posted programs have)."""
+    th = np.arange(0.0, 1.2, step_mm / R)
+    extra = th[tiny_every::tiny_every] + tiny_mm / R
+    th = np.sort(np.concatenate([th, extra]))
+    P = np.round(np.c_[R * np.cos(th), R * np.sin(th), 0.5 * th], 3)
+    tilt = np.radians(np.round(np.degrees(0.3 * th), 3))
+    O = np.c_[np.sin(tilt) * np.cos(th), np.sin(tilt) * np.sin(th), np.cos(tilt)]
+    return P, O, np.isin(th, extra)
+
+
+def test_tiny_blocks_are_not_fitted_through():
+    # interpolating both ends of a block a few um long turns the 1 um resolution into a
+    # spike in the third derivative (jerk); the fit drops such ends, holds every chord
+    # (tiny ones included) to the tolerance, and gives the dropped points their arc length
+    from feedopt import path as pathmod
+
+    P, O, tiny = _quantised_arc_with_tiny_blocks()
+    keep = pathmod.fit_mask(P, O, 0.005)
+    np.testing.assert_array_equal(~keep, tiny)
+    path = fit_path(P, O)
+    ref = fit_path(P[~tiny], O[~tiny])          # the same arc without the tiny blocks
+    s = np.linspace(0.0, path.length_mm, 20001)
+    jerk = np.linalg.norm(path.position(s)[3], axis=1).max()
+    jerk_o = np.linalg.norm(path.orientation(s)[3], axis=1).max()
+    jerk_ref = np.linalg.norm(ref.position(s)[3], axis=1).max()
+    jerk_o_ref = np.linalg.norm(ref.orientation(s)[3], axis=1).max()
+    assert jerk < 1.5 * jerk_ref and jerk_o < 1.5 * jerk_o_ref
+    assert (polyline_deviation(path, P) <= pathmod.chord_allowance(P, 0.005)).all()
+    assert (np.diff(path.s_cl_mm) > 0).all()
+    assert path.s_fit_mm[path.cl_index] == pytest.approx(path.s_cl_mm, abs=0)
+    # a dropped point's arc length is its distance along the curve from the point before
+    i = np.flatnonzero(tiny)
+    assert np.abs(np.diff(path.s_cl_mm)[i - 1] - np.linalg.norm(P[i] - P[i - 1], axis=1)).max() < 1e-4
+    assert np.abs(path.point(path.s_cl_mm[i]) - P[i]).max() < 0.0025
+    # fitted through every point, the same data spike the jerk many times over
+    raw = fit_path(P, O, tol_mm=None)
+    assert np.linalg.norm(raw.position(s)[3], axis=1).max() > 10 * jerk_ref
+
+
+def test_tiny_block_with_its_own_motion_is_kept():
+    # a short block that turns the tool, or that leaves the line, is programmed motion
+    P, O, tiny = _quantised_arc_with_tiny_blocks()
+    from feedopt.path import fit_mask
+
+    k = np.flatnonzero(tiny)
+    turned = O.copy()
+    turned[k[0]] = (O[k[0]] + [0.002, 0.0, 0.0]) / np.linalg.norm(O[k[0]] + [0.002, 0.0, 0.0])
+    assert fit_mask(P, turned, 0.005)[k[0]] and not fit_mask(P, turned, 0.005)[k[1]]
+    moved = P.copy()
+    moved[k[1], 2] += 0.004
+    assert fit_mask(moved, O, 0.005)[k[1]] and not fit_mask(moved, O, 0.005)[k[0]]
+    # a path sampled as finely everywhere has no tiny blocks
+    th = np.linspace(0.0, 0.05, 60)
+    fine = np.c_[20 * np.cos(th), 20 * np.sin(th), 0 * th]
+    assert fit_mask(fine, None, 0.005).all()

@@ -217,11 +217,12 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
                    on_uniform=np.isin(s, uniform), quad_band=(_band(Bq, qstart), qstart),
                    setup_args=(path, machine, feed_cap_mm_s, spacing, c_start, programmed_feed),
                    extra_s=np.zeros(0) if extra_s is None else np.asarray(extra_s, dtype=float))
-    # The programmed and tangential feed caps hold between grid points too: a B-spline lies
-    # below its largest control point, so each control point stays under the least cap over
-    # its support (at most one span of feed lost where a programmed F steps up).
+    # The programmed and tangential feed caps are constraints on the grid (and between its
+    # points, refine); a control point may not pass the largest cap over its support. The
+    # least cap there would hold the feed to the slower block for six spans around every
+    # change of F: G93 programs change F at every block, and lost half their time to it.
     vcap = np.minimum(cap, machine.tangential.vmax)
-    prob.coef_cap = _support_min(prob, vcap) ** 1.5
+    prob.coef_cap = (-_support_min(prob, -vcap)) ** 1.5
     return prob
 
 

@@ -22,6 +22,14 @@ DEFAULT_PATH_TOL_MM = 0.005
 SAGITTA_CAP_MM = 0.010
 #: slack on the sagitta for the spline's own departure from the circle through the points
 SAGITTA_SLACK = 1.25
+#: a run of chords shorter than this many path tolerances, between chords at least
+#: 1 / TINY_RATIO times as long, is a tiny block: not fitted through (see :func:`fit_mask`)
+TINY_CHORDS_TOL = 4.0
+TINY_RATIO = 0.25
+#: a tiny block's dropped point may sit this many path tolerances off the chord that replaces it
+TINY_OFFSET_TOL = 0.5
+#: ... and its tool axis this far from the axis interpolated along that chord [rad]
+AXIS_TOL_RAD = 1.0e-4
 _NEWTON_ITERS = 8
 
 
@@ -215,11 +223,15 @@ def fit_path(P_mm: np.ndarray, O: np.ndarray | None = None, smoothing_mm: float 
         O = np.asarray(O, dtype=float)
     if not grade or smoothing_mm:
         return _fit(P, O, np.arange(P.shape[0]), smoothing_mm)
-    spacing = np.full(P.shape[0], np.inf)
+    keep = fit_mask(P, O, tol_mm) if tol_mm else np.ones(P.shape[0], dtype=bool)
+    Pk, Ok = P[keep], (O[keep] if O is not None else None)
+    # Kept chord that contains each original chord: (kk[i], kk[i] + 1).
+    kk = np.cumsum(keep)[:-1] - 1
+    spacing = np.full(Pk.shape[0], np.inf)
     allowed = chord_allowance(P, tol_mm) if tol_mm else None
     for _ in range(4):
-        Pg, Og, orig = grade_points(P, O, spacing_mm=spacing)
-        path = _fit(Pg, Og, orig, None)
+        Pg, Og, orig = grade_points(Pk, Ok, spacing_mm=spacing)
+        path = _fit(Pg, Og, orig, None, dropped=(P, keep))
         if not tol_mm or P.shape[0] < 3:
             return path
         dev = polyline_deviation(path, P)
@@ -228,14 +240,72 @@ def fit_path(P_mm: np.ndarray, O: np.ndarray | None = None, smoothing_mm: float 
             return path
         # Off the line at a kink the deviation scales with the local spacing (about
         # 0.2 h theta), so shrink the spacing at both ends of each bad chord by tol/dev.
+        shrink_cl = np.where(bad, np.clip(0.7 * allowed / np.maximum(dev, 1e-300), 0.02, 0.7), np.inf)
+        shrink = np.full(Pk.shape[0] - 1, np.inf)
+        np.minimum.at(shrink, kk, shrink_cl)
         gaps = np.linalg.norm(np.diff(Pg, axis=0), axis=1)
         local = np.minimum(gaps[np.maximum(orig - 1, 0)], gaps[np.minimum(orig, gaps.size - 1)])
-        factor = np.full(P.shape[0], np.inf)
-        shrink = np.clip(0.7 * allowed / np.maximum(dev, 1e-300), 0.02, 0.7)
-        factor[:-1] = np.where(bad, shrink, np.inf)
-        factor[1:] = np.minimum(factor[1:], np.where(bad, shrink, np.inf))
+        factor = np.full(Pk.shape[0], np.inf)
+        factor[:-1] = shrink
+        factor[1:] = np.minimum(factor[1:], shrink)
         spacing = np.minimum(spacing, local * factor)
     return path
+
+
+def fit_mask(P_mm: np.ndarray, O: np.ndarray | None, tol_mm: float) -> np.ndarray:
+    """Which CL points the spline is fitted through: all but the far ends of tiny blocks.
+
+    Posted programs are full of blocks a few um long (a CAM system's start and end of a
+    move, a G93 block that only finishes a rotation), written with the same 1 um (or 0.001
+    deg) resolution as every other block. Interpolating both ends of such a block bends the
+    spline and its third derivative by about resolution / length^3: a spike in the axes' jerk
+    that holds the feed near zero for half a millimetre around it. A run of chords together
+    shorter than ``TINY_CHORDS_TOL * tol_mm``, flanked by chords at least 1 / TINY_RATIO times
+    its length, is fitted through its first point only (the last, at a segment's end), if the
+    points it drops lie within ``TINY_OFFSET_TOL * tol_mm`` of the chord that replaces the run
+    and their tool axes within AXIS_TOL_RAD of the axis interpolated along it. The spline is
+    still held to every original chord (:func:`fit_path`).
+    """
+    P = np.asarray(P_mm, dtype=float)
+    n = P.shape[0]
+    keep = np.ones(n, dtype=bool)
+    if n < 4:
+        return keep
+    d = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    tiny = d < TINY_CHORDS_TOL * tol_mm
+    if not tiny.any():
+        return keep
+    # Runs of consecutive tiny chords: chords j0..j1 join points j0..j1 + 1.
+    edges = np.diff(np.concatenate([[0], tiny.astype(np.int8), [0]]))
+    j0, j1 = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    csum = np.concatenate([[0.0], np.cumsum(d)])
+    run = csum[j1 + 1] - csum[j0]
+    before = np.where(j0 > 0, d[np.maximum(j0 - 1, 0)], np.inf)
+    after = np.where(j1 + 1 < d.size, d[np.minimum(j1 + 1, d.size - 1)], np.inf)
+    ok = (run < TINY_CHORDS_TOL * tol_mm) & (run < TINY_RATIO * np.minimum(before, after))
+    ok &= np.isfinite(np.minimum(before, after))          # not the whole segment
+    at_end = j1 + 1 == n - 1
+    # The run keeps its first point, or its last at the segment's end.
+    first = np.where(at_end, j0, j0 + 1)
+    last = np.where(at_end, j1, j1 + 1)
+    # Chord replacing the run: from the point before it to the point after it.
+    a = np.where(at_end, j0 - 1, j0)
+    b = np.where(at_end, j1 + 1, j1 + 2)
+    for r in np.flatnonzero(ok):
+        idx = np.arange(first[r], last[r] + 1)
+        A, B = P[a[r]], P[b[r]]
+        ab = B - A
+        lam = np.clip((P[idx] - A) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+        off = np.linalg.norm(P[idx] - (A + lam[:, None] * ab), axis=1)
+        if off.max() > TINY_OFFSET_TOL * tol_mm:
+            continue
+        if O is not None:
+            w = O[a[r]] + lam[:, None] * (O[b[r]] - O[a[r]])
+            w /= np.linalg.norm(w, axis=1, keepdims=True)
+            if np.linalg.norm(O[idx] - w, axis=1).max() > AXIS_TOL_RAD:
+                continue
+        keep[idx] = False
+    return keep
 
 
 def chord_allowance(P_mm: np.ndarray, tol_mm: float) -> np.ndarray:
@@ -269,9 +339,14 @@ def chord_allowance(P_mm: np.ndarray, tol_mm: float) -> np.ndarray:
     return tol_mm + np.minimum(SAGITTA_SLACK * sag, SAGITTA_CAP_MM)
 
 
-def _fit(P: np.ndarray, O: np.ndarray | None, orig: np.ndarray, smoothing_mm: float | None
-         ) -> PathSpline:
-    """Splines through all of P (original CL points at ``orig``)."""
+def _fit(P: np.ndarray, O: np.ndarray | None, orig: np.ndarray, smoothing_mm: float | None,
+         dropped: tuple[np.ndarray, np.ndarray] | None = None) -> PathSpline:
+    """Splines through all of P (original CL points at ``orig``).
+
+    ``dropped = (P_cl, keep)``: the segment's CL points and which of them P holds (at
+    ``orig``); the others (tiny blocks' ends, :func:`fit_mask`) get the arc length of their
+    distance from the kept point before them.
+    """
     n = P.shape[0]
     chord = np.linalg.norm(np.diff(P, axis=0), axis=1)
     u = np.concatenate([[0.0], np.cumsum(chord)])
@@ -295,7 +370,27 @@ def _fit(P: np.ndarray, O: np.ndarray | None, orig: np.ndarray, smoothing_mm: fl
     s_cl = tmp.arc_length(u)
     s_cl[0], s_cl[-1] = 0.0, tmp.length_mm
     ori = _interp(s_cl, O, k, closed) if O is not None else None
-    return PathSpline(pos, ori, breaks_u, breaks_s, s_cl[orig], tmp.length_mm, s_cl, np.asarray(orig))
+    if dropped is None or dropped[1].all():
+        return PathSpline(pos, ori, breaks_u, breaks_s, s_cl[orig], tmp.length_mm, s_cl, np.asarray(orig))
+    P_cl, keep = dropped
+    prev = np.cumsum(keep) - 1                       # kept point at or before each CL point
+    base = np.asarray(orig)[prev]
+    out = np.flatnonzero(~keep)
+    # u along the chord from the kept point before: the dropped points lie on it.
+    u_out = u[base[out]] + np.linalg.norm(P_cl[out] - P_cl[np.flatnonzero(keep)[prev[out]]], axis=1)
+    nxt = np.asarray(orig)[np.minimum(prev[out] + 1, orig.size - 1)]
+    u_out = np.minimum(u_out, u[nxt])
+    s_all_cl = s_cl[base].copy()
+    s_all_cl[out] = tmp.arc_length(u_out)
+    s_all_cl = np.maximum.accumulate(np.clip(s_all_cl, 0.0, tmp.length_mm))
+    s_fit = np.concatenate([s_cl, s_all_cl[out]])
+    order = np.argsort(s_fit, kind="stable")
+    pos_in_fit = np.empty(order.size, dtype=int)
+    pos_in_fit[order] = np.arange(order.size)
+    cl_index = np.empty(keep.size, dtype=int)
+    cl_index[keep] = pos_in_fit[np.asarray(orig)]
+    cl_index[out] = pos_in_fit[n + np.arange(out.size)]
+    return PathSpline(pos, ori, breaks_u, breaks_s, s_all_cl, tmp.length_mm, s_fit[order], cl_index)
 
 
 def _interp(x: np.ndarray, y: np.ndarray, k: int, closed: bool) -> interpolate.BSpline:
