@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
+from feedopt import excitation as exm
 from feedopt import identify as idf
 from feedopt.machine import load_machine
 
@@ -71,7 +72,7 @@ def main() -> None:
     print("-" * len(head))
     for name in axes:
         ax = m.axis(name)
-        exc = idf.excitation(m, axes=[name], block_period_s=DT)
+        exc = exm.excitation(m, axes=[name], block_period_s=DT)
         j = m.axis_names.index(name)
         r = np.r_[exc.q[:, j], np.full(1000, exc.q[-1, j])]
         t = np.arange(r.size) * DT

@@ -14,6 +14,7 @@ import yaml
 from click.testing import CliRunner
 from scipy import signal
 
+from feedopt import excitation as exm
 from feedopt import identify as idf
 from feedopt.cli import main
 from feedopt.errors import InputError
@@ -56,7 +57,7 @@ def machine():
 @pytest.fixture(scope="module")
 def xlog(machine):
     """Excitation of X at the log rate, through the thesis X loop, with a 1 s rest at the end."""
-    exc = idf.excitation(machine, axes=["X"], block_period_s=DT)
+    exc = exm.excitation(machine, axes=["X"], block_period_s=DT)
     r = np.r_[exc.q[:, 0], np.full(1000, exc.q[-1, 0])]
     t = np.arange(r.size) * DT
     ax = machine.axis("X")
@@ -123,7 +124,7 @@ def test_tracking_coefficients_recovered_exactly():
     """A log made from e = K1 r' + K2 r'' + K3 r''' with exact derivatives (jets) gives K back."""
     K = np.array([2.0e-3, 1.0e-4, -5.0e-6])
     t = np.arange(0, 10 + DT / 2, DT)
-    x = idf.sweep_jet(t, 10.0, 0.5, 5.0, 5.0, (250.0, 2500.0, 50000.0))
+    x = exm.sweep_jet(t, 10.0, 0.5, 5.0, 5.0, (250.0, 2500.0, 50000.0))
     e = K @ x[1:]
     fit = idf.fit_tracking(t, x[0], x[0] - e)
     assert fit.K == pytest.approx(K, rel=2e-6)
@@ -144,7 +145,7 @@ def test_poor_excitation_warns_condition():
 def test_sweep_jet_limits_and_rest():
     lim = (250.0, 2500.0, 50000.0)
     t = np.linspace(0, 10, 20001)
-    x = idf.sweep_jet(t, 10.0, 0.5, 50.0, 5.0, lim)
+    x = exm.sweep_jet(t, 10.0, 0.5, 50.0, 5.0, lim)
     for k in (1, 2, 3):
         assert np.abs(x[k]).max() <= 0.8 * lim[k - 1] * (1 + 1e-9)
         # the jet is consistent: derivatives integrate to the values
@@ -216,7 +217,7 @@ def test_identify_model_option(tmp_path, machine, xlog, model, has_tracking, has
 
 
 def test_identify_rotary_axis_in_degrees(tmp_path, machine):
-    exc = idf.excitation(machine, axes=["A"], block_period_s=DT, duration_s=4.0)
+    exc = exm.excitation(machine, axes=["A"], block_period_s=DT, duration_s=4.0)
     r = exc.q[:, 3]
     ax = machine.axis("A")
     y = zoh_response(ax.num, ax.den, r)
@@ -460,7 +461,7 @@ def test_excite_respects_travel_and_start(tmp_path):
     mpath = tmp_path / "m.yaml"
     mpath.write_text(text)
     m = load_machine(mpath)
-    exc = idf.excitation(m, axes=["X"], duration_s=3.0, start={"X": 1.0})
+    exc = exm.excitation(m, axes=["X"], duration_s=3.0, start={"X": 1.0})
     x = exc.q[:, 0]
     assert x.min() >= -1.0 and x.max() <= 3.0 and "amplitude reduced" in exc.warnings[0]
     out = tmp_path / "e.nc"

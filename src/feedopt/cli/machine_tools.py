@@ -267,7 +267,7 @@ def excite(machine_path, output, axes, duration_s, f_min_hz, f_max_hz, amplitude
     """
     import math
 
-    from ..identify import excitation, excitation_csv, excitation_program
+    from ..excitation import excitation, excitation_csv, excitation_program
     from ..machine import load_machine
 
     try:
