@@ -68,13 +68,14 @@ def test_programmed_feed_caps():
 def test_programmed_feed_step_down_is_met_late():
     # F600 then F120 at s = 30: the jerk-limited fall from 10 to 2 mm/s takes
     # (10 + 2) / 2 * 2 sqrt(8 / 50000) = 0.15 mm, so the feed may stay near 10 mm/s until a
-    # couple of knot spans (0.5 mm each) before the step; a cap imposed through every
-    # control point's support would hold it to 2 mm/s from three spans out (1.5 mm)
+    # couple of knot spans (at most 0.5 mm each there) before the step; a cap imposed through
+    # every control point's support would hold it to 2 mm/s from three spans out
     m = xyz_machine()
     path = fit_path(np.c_[np.linspace(0, 60, 7), np.zeros(7), np.zeros(7)])
     cap = feed_cap_function(np.array([0.0, 30.0, path.length_mm]), np.array([600.0, 120.0]))
     feed, prob = optimize_segment(path, m, feed_cap_mm_s=cap)
-    assert prob.knots[FEED_DEGREE + 1] - prob.knots[FEED_DEGREE] == pytest.approx(0.5)
+    inner = np.unique(prob.knots)
+    assert np.diff(inner)[(inner[:-1] > 27.0) & (inner[:-1] < 32.0)].max() <= 0.5
     s = np.linspace(0, 60, 60001)
     assert np.all(feed.feed(s) <= cap(s) * (1 + 1e-9))
     assert feed.feed(np.array([29.0]))[0] > 8.0
@@ -84,6 +85,41 @@ def test_programmed_feed_step_down_is_met_late():
     t_end, d_end = 2 * np.sqrt(2 / 5e4), 2 * np.sqrt(2 / 5e4)
     t_opt = t_up + (30 - d_up - d_mid) / 10 + t_mid + (30 - d_end) / 2 + t_end
     assert t_opt <= feed_time_law(feed, m.servo_period_s).duration_s <= 1.03 * t_opt
+
+
+def test_graded_knots_fine_at_a_sharp_bend_and_the_ends_coarse_between():
+    # 100 mm, a quarter arc of R 0.3 mm, 100 mm: half the radius asks for 0.15 mm spans
+    # (clipped to MIN_SPACING_MM), the tangential ramp (50 * 2500 / 50000 = 2.5 mm) for 1 mm
+    # spans elsewhere; the fine spans reach one ramp to each side of the bend, the ends (ramps
+    # from rest) are fine too, and no span is more than KNOT_GROWTH times its neighbour
+    from feedopt import optimize as opt
+
+    R = 0.3
+    th = np.linspace(0.0, np.pi / 2, 16)[1:-1]
+    P = np.vstack([np.c_[np.linspace(-100.0, 0.0, 21), np.zeros(21)],
+                   np.c_[R * np.sin(th), R - R * np.cos(th)],
+                   np.c_[np.full(21, R), R + np.linspace(0.0, 100.0, 21)]])
+    path = fit_path(np.c_[P, np.zeros(len(P))])
+    m = xyz_machine()
+    knots = opt.default_knots(path, m)
+    inner = np.unique(knots)
+    span, mid = np.diff(inner), 0.5 * (inner[1:] + inner[:-1])
+    bend = (100.0, 100.0 + np.pi * R / 2)
+    near = (mid > bend[0] - 2.5) & (mid < bend[1] + 2.5)
+    assert span[near].max() <= opt.MIN_SPACING_MM * 1.02
+    far = (np.abs(mid - 50.0) < 10.0) | (np.abs(mid - (path.length_mm - 50.0)) < 10.0)
+    assert span[far] == pytest.approx(1.0, rel=0.02)
+    # (a span grows within itself too: 10% per mm)
+    assert span[0] <= opt.MIN_SPACING_MM * 1.1 and span[-1] <= opt.MIN_SPACING_MM * 1.1
+    ratio = span[1:] / span[:-1]
+    assert np.maximum(ratio, 1 / ratio).max() <= opt.KNOT_GROWTH * 1.03
+    assert opt.default_spacing(path, m) == pytest.approx(opt.MIN_SPACING_MM)
+    # a step of the programmed feed is a feature too; a given spacing stays uniform
+    cap = feed_cap_function(np.array([0.0, 50.0, path.length_mm]), np.array([3000.0, 600.0]))
+    inner_cap = np.unique(opt.default_knots(path, m, feed_cap_mm_s=cap))
+    at_step = np.diff(inner_cap)[np.abs(0.5 * (inner_cap[1:] + inner_cap[:-1]) - 50.0) < 2.5]
+    assert at_step.max() <= opt.MIN_SPACING_MM * 1.02
+    assert np.ptp(np.diff(np.unique(opt.setup(path, m, spacing_mm=0.8).knots))) < 1e-9
 
 
 def test_time_law_against_quadrature():
@@ -153,7 +189,7 @@ def test_limits_hold_between_grid_points_after_refinement():
     # on the grid the limits hold; between its points the axis jerk at the arcs' curvature
     # steps does not
     assert prob.max_ratio(coef) <= 1.0
-    assert _dense_worst(prob, coef) > 1.01
+    assert _dense_worst(prob, coef) > 1.003
     T = prob.time(coef)[0]
     prob2, coef2 = refine(prob, coef)
     assert prob2.max_ratio(coef2) <= 1.0

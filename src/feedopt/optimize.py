@@ -28,6 +28,13 @@ RAMP_SPANS = 2.5
 #: segment finer knots cost little, and its ramps are much of its time
 MIN_SPANS = 120
 MIN_SPACING_MM = 0.25
+#: graded knots: a span is at most this many times as long as the one before it
+KNOT_GROWTH = 1.1
+#: a change of the programmed feed by more than this share is a step the feed has to follow
+CAP_STEP = 0.05
+#: a fine stretch reaches this many jerk-limited ramps at full feed (v_max a_max / j_max) to
+#: each side before the spans grow: the feed falls into a sharp feature and rises out of it there
+KNOT_REACH = 1.0
 ROW_THRESHOLD = 0.5
 #: the response model's rows start at this ratio: a step of the trust region (h up by at most
 #: RHO_MAX, the feed by 31%) raises an error growing like f^2 by at most 1.72x, so a point
@@ -143,7 +150,8 @@ class Problem:
 
 
 def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = None) -> float:
-    """Control-point spacing from the path's length and curvature.
+    """Control-point spacing from the path's length and curvature (the finest of
+    :func:`default_knots`' spacings: the whole segment at the spacing its sharpest stretch needs).
 
     The feed has to follow the geometry: half the smallest length over which the path turns
     (radius of curvature) or an axis changes its rate (|q'| / |q''| of every axis, rotaries
@@ -153,19 +161,83 @@ def default_spacing(path: PathSpline, machine: Machine, c_start: float | None = 
     allow spans of millimetres, over which the feed cannot shape itself to a contour limit).
     At least MIN_SPANS spans per segment, between MIN_SPACING_MM and 5 mm.
     """
+    s, want = _local_spacing(path, machine, c_start)
+    return float(want.min())
+
+
+def _local_spacing(path: PathSpline, machine: Machine, c_start=None, feed_cap_mm_s=None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The spacing each stretch of the path asks for (see :func:`default_spacing`), at s;
+    every step of the programmed feed asks for MIN_SPACING_MM (the feed changes there as fast
+    as the limits let it)."""
     from .kinematics import axes_jet
 
-    s = np.linspace(0.0, path.length_mm, 2001)
+    L = path.length_mm
+    fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
+    # The fitted points and the midpoints between them see features narrower than 1/2000 of L.
+    s = np.unique(np.concatenate([np.linspace(0.0, L, 2001), fit, 0.5 * (fit[1:] + fit[:-1])]))
     Pj = path.position(s)
-    scale = 1.0 / max(float(np.linalg.norm(Pj[2], axis=1).max()), 1e-12)
-    qj, _ = axes_jet(machine.kinematics, Pj, path.orientation(s), c_start=c_start)
-    for k in range(qj.shape[-1]):
-        q1, q2 = np.abs(qj[1][:, k]).max(), np.abs(qj[2][:, k]).max()
-        if q2 > 0 and q1 > 0:
-            scale = min(scale, q1 / q2)
+    with np.errstate(divide="ignore"):
+        scale = 1.0 / np.linalg.norm(Pj[2], axis=1)
+        qj, _ = axes_jet(machine.kinematics, Pj, path.orientation(s), c_start=c_start, s=s)
+        for k in range(qj.shape[-1]):
+            # an axis's largest rate over its local rate of change: where it turns round (q' = 0)
+            # it is not changing fast, so the rate is the segment's, not the point's
+            q1 = np.abs(qj[1][:, k]).max()
+            if q1 > 0:
+                scale = np.minimum(scale, q1 / np.abs(qj[2][:, k]))
     t = machine.tangential
     ramp = t.vmax * t.amax / t.jmax / RAMP_SPANS if t.jmax > 0 and np.isfinite(t.jmax) else np.inf
-    return float(np.clip(min(FACTOR * scale, ramp, path.length_mm / MIN_SPANS), MIN_SPACING_MM, 5.0))
+    want = np.clip(np.minimum(FACTOR * scale, min(ramp, L / MIN_SPANS)), MIN_SPACING_MM, 5.0)
+    if callable(feed_cap_mm_s):
+        cap = np.minimum(feed_cap_mm_s(s), t.vmax)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.flatnonzero(np.abs(np.diff(np.log(cap))) > np.log(1.0 + CAP_STEP))
+        want[step] = want[step + 1] = MIN_SPACING_MM
+    return s, want
+
+
+def default_knots(path: PathSpline, machine: Machine, c_start: float | None = None, feed_cap_mm_s=None
+                  ) -> np.ndarray:
+    """Feed knots graded along the segment: each stretch at the spacing it asks for.
+
+    The spacing of :func:`default_spacing` at every point (not its minimum over the segment),
+    graded to grow by at most KNOT_GROWTH per span away from a fine stretch, so that the
+    feed's fall into a sharp feature and its rise out of it get fine spans too; the knots sit
+    at equal steps of the integral of 1/spacing.
+    """
+    s, want = _local_spacing(path, machine, c_start, feed_cap_mm_s)
+    t = machine.tangential
+    reach = KNOT_REACH * t.vmax * t.amax / t.jmax if t.jmax > 0 and np.isfinite(t.jmax) else 0.0
+    h = _window_min(s, want, reach) if reach > 0 else want.copy()
+    # from rest and back to rest the feed is slow: the ends get the finest spans too
+    h[0] = h[-1] = MIN_SPACING_MM
+    c = KNOT_GROWTH - 1.0
+    for _ in range(2):
+        h = np.minimum(h, np.minimum.accumulate(h - c * s) + c * s)
+        h = np.minimum(h, (np.minimum.accumulate((h + c * s)[::-1]))[::-1] - c * s)
+    w = np.concatenate([[0.0], np.cumsum(np.diff(s) * 0.5 * (1.0 / h[1:] + 1.0 / h[:-1]))])
+    n_spans = max(4, int(np.ceil(w[-1] - 1e-9)))
+    inner = np.interp(np.linspace(0.0, w[-1], n_spans + 1), w, s)
+    inner[0], inner[-1] = 0.0, path.length_mm
+    return np.concatenate([np.zeros(FEED_DEGREE), inner, np.full(FEED_DEGREE, path.length_mm)])
+
+
+def _window_min(s: np.ndarray, v: np.ndarray, half_width: float) -> np.ndarray:
+    """min of v over [s - half_width, s + half_width] at every s (sorted), by a sparse table."""
+    lo = np.searchsorted(s, s - half_width, side="left")
+    hi = np.searchsorted(s, s + half_width, side="right")      # exclusive
+    table = [np.asarray(v, dtype=float)]
+    while (1 << len(table)) <= s.size:
+        prev, w = table[-1], 1 << (len(table) - 1)
+        table.append(np.minimum(prev[:-w], prev[w:]) if prev.size > w else prev[:0])
+    k = np.floor(np.log2(np.maximum(hi - lo, 1))).astype(int)
+    out = np.empty(s.size)
+    for level in np.unique(k):
+        i = np.flatnonzero(k == level)
+        a = table[level]
+        out[i] = np.minimum(a[lo[i]], a[hi[i] - (1 << level)])
+    return out
 
 
 def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: float | None = None,
@@ -173,18 +245,22 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
           extra_s: np.ndarray | None = None) -> Problem:
     """Build the feed problem of one segment (grid of GRID_PER_SPAN points per knot span, plus
     ``extra_s``: points where a ratio peaked between the grid points of an earlier solve)."""
-    spacing = spacing_mm or default_spacing(path, machine, c_start)
-    knots = feed_knots(path.length_mm, spacing)
-    n_spans = knots.size - 2 * FEED_DEGREE - 1
-    s = np.linspace(0.0, path.length_mm, n_spans * GRID_PER_SPAN + 1)
+    if spacing_mm is None:
+        knots = default_knots(path, machine, c_start, feed_cap_mm_s)
+    elif np.ndim(spacing_mm):
+        knots = np.asarray(spacing_mm, dtype=float)  # a knot vector (refine sets up again)
+    else:
+        knots = feed_knots(path.length_mm, float(spacing_mm))
+    inner = np.unique(knots)
+    s = np.concatenate([(inner[:-1, None] + np.diff(inner)[:, None] * (np.arange(GRID_PER_SPAN) / GRID_PER_SPAN)
+                         ).ravel(), [path.length_mm]])
     # The path's own points and the midpoints between them join the grid: a short CL chord
     # with a large rotary step is a feature far narrower than the knot spacing.
     fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
     # Starting from rest, the ratios change on the scale of the distance from the end: the
     # first and last spans get points crowding toward the ends too.
-    span = knots[FEED_DEGREE + 1] - knots[FEED_DEGREE]
-    ends = span * (np.arange(1, 16) / 16.0) ** 2
-    s = np.unique(np.concatenate([s, ends, path.length_mm - ends]))
+    crowd = (np.arange(1, 16) / 16.0) ** 2
+    s = np.unique(np.concatenate([s, (inner[1] - inner[0]) * crowd, path.length_mm - (inner[-1] - inner[-2]) * crowd]))
     if extra_s is not None and extra_s.size:
         s = np.unique(np.concatenate([s, extra_s]))
     # A forced C flip (kinematics.BranchPlan) turns C by pi over a fraction of a knot span:
@@ -198,7 +274,6 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)
     geom = grid_geometry(path, machine, s, cap, c_start=c_start)
     B = basis_matrices(knots, s)
-    inner = np.unique(knots)
     a, b = inner[:-1], inner[1:]
     xq = (0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GL_X).ravel()
     wq = (0.5 * (b - a)[:, None] * _GL_W).ravel()
@@ -215,7 +290,7 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     qstart = np.clip(np.searchsorted(knots, xq, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
     prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start,
                    on_uniform=np.isin(s, uniform), quad_band=(_band(Bq, qstart), qstart),
-                   setup_args=(path, machine, feed_cap_mm_s, spacing, c_start, programmed_feed),
+                   setup_args=(path, machine, feed_cap_mm_s, knots, c_start, programmed_feed),
                    extra_s=np.zeros(0) if extra_s is None else np.asarray(extra_s, dtype=float))
     # The programmed and tangential feed caps are constraints on the grid (and between its
     # points, refine); a control point may not pass the largest cap over its support. The
