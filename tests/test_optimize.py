@@ -215,3 +215,21 @@ def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
     pieces, m_pieces = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
     assert whole.size > 0 and np.array_equal(whole, pieces)
     assert m_pieces == pytest.approx(m_whole, rel=1e-12)
+
+
+@pytest.mark.parametrize("name,degree", [("X.velocity", 2 / 3), ("tangential.acceleration", 4 / 3),
+                                         ("C.jerk", 2.0), ("programmed_feed", 2 / 3),
+                                         ("contour_position", 4 / 3)])
+def test_linearised_rows_reach_the_limit_along_a_ray(name, degree):
+    # scaling the feed spline by lambda scales the ratio by lambda^degree (h = f^(3/2): the
+    # velocity by lambda^(2/3), the jerk, made of h'^2 and h h'', by lambda^2), so the step
+    # to the limit along the ray is lambda* = r^(-1/degree); the LP's row for that ratio,
+    # J d <= room with J = degree * r the derivative along the ray, allows exactly that step
+    from feedopt.optimize import _degree, _room
+
+    assert _degree(name) == pytest.approx(degree)
+    r = np.array([0.2, 0.5, 0.9, 0.999])
+    lam = 1.0 + _room(r, 1.0 / degree) / (degree * r)
+    np.testing.assert_allclose(lam, r ** (-1.0 / degree), rtol=1e-12)
+    # at the limit the row is the plain linearisation's
+    assert _room(np.array([1.0]), 1.0 / degree)[0] == pytest.approx(0.0, abs=1e-15)

@@ -585,6 +585,7 @@ class _Window:
         for r in rs:
             for m in range(r.value.shape[1]):
                 y = r.value[:, m]
+                p = 1.0 / _degree(r.names[min(m, len(r.names) - 1)])
                 for sign in ((1.0, -1.0) if r.signed else (1.0,)):
                     z = sign * y
                     # Between the uniform points the path's own points only add a row where
@@ -604,12 +605,12 @@ class _Window:
                         rows_ = sign * r.jac[sel]
                         keep = np.any(rows_ != 0.0, axis=1)
                         dense.append(rows_[keep])
-                        dense_rhs.append(1.0 - z[sel][keep])
+                        dense_rhs.append(_room(z[sel][keep], p))
                     elif sel.size:
                         vals.append(sign * (r.dh[sel, m][:, None] * B0[sel] + r.dh1[sel, m][:, None] * B1[sel]
                                             + r.dh2[sel, m][:, None] * B2[sel]))
                         starts.append(self.start[sel])
-                        rhs.append(1.0 - sign * y[sel])
+                        rhs.append(_room(z[sel], p))
         blocks, rhs_all = [], []
         if vals:
             V = np.vstack(vals)
@@ -632,6 +633,30 @@ class _Window:
         if not blocks:
             return None, None
         return sparse.vstack(blocks).tocsr(), np.concatenate(rhs_all)
+
+
+def _degree(name: str) -> float:
+    """How a ratio scales with the feed spline: r(lambda h) = lambda^degree r(h) (velocity
+    ~ h^(2/3); acceleration ~ h^(1/3) h'; jerk ~ h'^2, h h''; a contour error ~ f^2 as the
+    acceleration it follows)."""
+    if name.endswith("velocity") or name == "programmed_feed":
+        return 2.0 / 3.0
+    if name.endswith("jerk"):
+        return 2.0
+    return 4.0 / 3.0
+
+
+def _room(z: np.ndarray, p: float) -> np.ndarray:
+    r"""Right-hand side of a linearised row :math:`J d \le (1 - z^p) / (p z^{p-1})`.
+
+    The row linearises :math:`r^p \le 1` (p = 1 / degree) rather than :math:`r \le 1`:
+    :math:`r^p` grows linearly along every ray of control points, so a step the LP takes
+    towards a limit far from binding lands near it instead of past it (the jerk, which grows
+    like h^2, got half steps at every other iterate) or short of it (the velocity). At the
+    limit both rows are the same.
+    """
+    z = np.maximum(z, 1e-12)
+    return (1.0 - z ** p) / (p * z ** (p - 1.0))
 
 
 def _polished(win: _Window, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
