@@ -339,6 +339,29 @@ FEED_LADDER_STEPS = 16
 STATE_CHUNK = 8192
 
 
+def _ladder_cap(ladder: np.ndarray, eps: np.ndarray, limit: float, cap: np.ndarray) -> np.ndarray:
+    """Per point, the highest feed of the ladder (K,) below which every lower rung's error
+    eps (K, n) holds the limit, interpolated log-linearly to it (see ResponseContour.feed_cap)."""
+    good = eps <= limit
+    # the highest rung from which every lower one holds as well
+    ok_below = np.flip(np.logical_and.accumulate(np.flip(good, 0), 0), 0)
+    k = np.argmax(ok_below, axis=0)  # first (highest) such rung, 0 if none holds
+    cols = np.arange(cap.size)
+    none = ~ok_below[k, cols]
+    f_ok = ladder[k]
+    # between the rung that holds and the one above it: log-linear to the limit
+    up = np.maximum(k - 1, 0)
+    e_lo, e_hi = eps[k, cols], eps[up, cols]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.log(limit / e_lo) / np.log(e_hi / e_lo)
+        f_int = f_ok * (ladder[up] / f_ok) ** np.clip(w, 0.0, 1.0)
+    f = np.where((k > 0) & np.isfinite(f_int) & (e_hi > e_lo), f_int, f_ok)
+    # below the ladder's lowest rung the error scales at least like f^2
+    low = ladder[-1] * np.sqrt(limit / np.maximum(eps[-1], 1e-300))
+    f = np.where(none, np.minimum(low, ladder[-1]), f)
+    return np.minimum(f, cap)
+
+
 class ResponseContour(ContourError):
     r"""Contour error from the loops' own response (response.py), position or orientation.
 
@@ -439,7 +462,7 @@ class ResponseContour(ContourError):
         e, _ = self.segment_errors(geom, h, z, z)
         return self._normal(geom, e)[0]
 
-    def feed_cap(self, geom: GridGeometry, cap: np.ndarray, limit: float) -> np.ndarray:
+    def feed_cap(self, geom: GridGeometry, cap: np.ndarray, limit: float, also=()) -> np.ndarray:
         r"""Largest feed <= cap (n,) at every grid point whose error stays within ``limit``
         when the whole segment runs at that feed.
 
@@ -448,31 +471,25 @@ class ResponseContour(ContourError):
         lowering the feed around a point lengthens the stretch of path its memory sees. The
         segment is run instead at a ladder of constant feeds :math:`f_k = f_{max} r^k`, and
         each point takes the highest feed of the ladder below which every lower one holds,
-        interpolated in :math:`\log arepsilon` against :math:`\log f` to the limit.
+        interpolated in :math:`\log \varepsilon` against :math:`\log f` to the limit.
+        ``also``: (constraint, limit) pairs of the other contour errors of the same loops
+        (orientation beside position): each rung's run gives theirs too, and the cap holds them.
         """
         cap = np.asarray(cap, dtype=float)
         top = float(np.max(cap)) if cap.size else 0.0
         if not top > 0.0:
             return np.zeros_like(cap)
         ladder = top * FEED_LADDER_RATIO ** np.arange(FEED_LADDER_STEPS)
-        eps = np.stack([self.static_eps(geom, np.full(cap.shape, f)) for f in ladder])  # (K, n)
-        good = eps <= limit
-        # the highest rung from which every lower one holds as well
-        ok_below = np.flip(np.logical_and.accumulate(np.flip(good, 0), 0), 0)
-        k = np.argmax(ok_below, axis=0)  # first (highest) such rung, 0 if none holds
-        none = ~ok_below[k, np.arange(cap.size)]
-        f_ok = ladder[k]
-        # between the rung that holds and the one above it: log-linear to the limit
-        up = np.maximum(k - 1, 0)
-        e_lo, e_hi = eps[k, np.arange(cap.size)], eps[up, np.arange(cap.size)]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            w = np.log(limit / e_lo) / np.log(e_hi / e_lo)
-            f_int = f_ok * (ladder[up] / f_ok) ** np.clip(w, 0.0, 1.0)
-        f = np.where((k > 0) & np.isfinite(f_int) & (e_hi > e_lo), f_int, f_ok)
-        # below the ladder's lowest rung the error scales at least like f^2
-        low = ladder[-1] * np.sqrt(limit / np.maximum(eps[-1], 1e-300))
-        f = np.where(none, np.minimum(low, ladder[-1]), f)
-        return np.minimum(f, cap)
+        pairs = [(self, limit)] + list(also)
+        eps = [[] for _ in pairs]
+        z = np.zeros_like(cap)
+        for f in ladder:
+            e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
+            for k, (c, _) in enumerate(pairs):
+                eps[k].append(c._normal(geom, e)[0])
+        for (c, lim), ek in zip(pairs, eps):
+            cap = np.minimum(cap, _ladder_cap(ladder, np.stack(ek), lim, cap))
+        return cap
 
     def ratios(self, geom, kin):
         # the whole segment from rest: the states are shared by position and orientation

@@ -332,13 +332,17 @@ def contour_feed_cap(prob: Problem, cap: np.ndarray, share: float = 1.0, iterati
     """Largest constant feed <= cap at every grid point whose predicted contour errors stay
     within ``share`` of their limits (bisection; each model's error grows with the feed)."""
     g = prob.geom
+    # contour errors of the same loops (position and orientation) share each run of the ladder
+    ladder = [c for c in prob.constraints if c.family.startswith("contour_") and hasattr(c, "feed_cap")]
+    groups: dict = {}
+    for c in ladder:
+        groups.setdefault(id(getattr(c, "response", c)), []).append(c)
+    for first, *rest in groups.values():
+        cap = first.feed_cap(g, cap, share * first.limit, also=[(c, share * c.limit) for c in rest])
     for c in prob.constraints:
-        if not c.family.startswith("contour_"):
+        if not c.family.startswith("contour_") or hasattr(c, "feed_cap"):
             continue
         lim = share * c.limit
-        if hasattr(c, "feed_cap"):
-            cap = c.feed_cap(g, cap, lim)
-            continue
         ok = c.static_eps(g, cap) <= lim
         lo, hi = np.zeros_like(cap), cap.copy()
         for _ in range(iterations):
