@@ -174,8 +174,10 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
 
     m, sc = _blade_schedule()
     path, law = sc.segment.path, sc.law
-    one = simulate_segment(m, path, law, sc.segment.c_start, keep_samples=True, chunk_samples=10 ** 9)
-    many = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=4096)
+    # (every sample measured: which bins the probing measures in full depends on the chunk)
+    one = simulate_segment(m, path, law, sc.segment.c_start, keep_samples=True, chunk_samples=10 ** 9,
+                           probe=False)
+    many = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=4096, probe=False)
     B = bin_samples(m.servo_period_s)
     assert B == round(BIN_S / m.servo_period_s) > 1
     # (each chunk tables the reference on its own stretch of path: the tables' own error,
@@ -241,3 +243,26 @@ def test_loops_match_a_state_space_zoh_simulation(case):
     scale = np.abs(q[:, 0] - y_ref).max()    # the tracking error the simulation is after
     # (a repeated pole runs scipy's transfer-function form, whose poles near z = 1 cost digits)
     assert np.abs(y - y_ref).max() < (1e-6 if case == "repeated" else 1e-9) * max(scale, 1.0)
+
+
+def test_errors_measured_per_bin_agree_with_every_sample():
+    # the contour and orientation errors are measured at one sample per 0.5 ms bin and at
+    # every sample where they peak: the verified maxima are the full-rate simulation's
+    # exactly, every bin within 1% of the largest error, the free time within 0.5%
+    from feedopt.pipeline import RunOptions, compute
+    from feedopt.simulate import simulate_segment
+    from feedopt.verify import free_time, limit_ratios
+
+    r = compute(ROOT / "samples" / "ac5_blade.csv", ROOT / "configs" / "thesis-5axis-ac.yaml",
+                RunOptions(verify=False))
+    sc = r.schedules[0]
+    sims = [simulate_segment(r.machine, sc.segment.path, sc.law, sc.segment.c_start, probe=p)
+            for p in (False, True)]
+    full, probed = sims
+    assert probed.contour_mm.max() == pytest.approx(full.contour_mm.max(), rel=1e-12)
+    assert probed.orientation_rad.max() == pytest.approx(full.orientation_rad.max(), rel=1e-12)
+    assert np.abs(probed.contour_mm - full.contour_mm).max() <= 0.01 * full.contour_mm.max()
+    assert np.abs(probed.orientation_rad - full.orientation_rad).max() <= 0.01 * full.orientation_rad.max()
+    free = [free_time(limit_ratios(s, sc.law, r.machine)) for s in sims]
+    assert free[0][1] == free[1][1]
+    assert abs(free[0][0] - free[1][0]) <= 0.005 * free[0][1]

@@ -56,6 +56,9 @@ class Simulation:
 CHUNK_SAMPLES = 1 << 16
 #: the duration of the bins a simulation keeps its maxima in
 BIN_S = 5e-4
+#: bins whose middle sample's error is within this share of a chunk's largest are measured at
+#: every sample (the others keep their middle sample's)
+PROBE_NEAR_MAX = 0.02
 #: candidates per sample along the path for its closest reference point (then Newton)
 _SEEDS = 5
 #: reference tables per mm of path
@@ -449,13 +452,42 @@ def table_points(path: PathSpline, c_start=None, per_mm: float = 50.0) -> np.nda
     return s_tab
 
 
+def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX) -> list[np.ndarray]:
+    """``errors(idx)`` (a tuple of arrays, the first the error itself) at every one of n samples,
+    measured at the middle sample of each bin of B, and at every sample of the bins whose
+    probe comes within ``near`` of the largest probe: each bin holds its probe's values, the
+    bins at the maximum their own.
+
+    The true errors are the loops' response, smooth over a bin (0.5 ms against loops of some
+    tens of Hz at most), so a bin's maximum is its middle sample's to a few parts in 10^4
+    near a peak, and the largest error of the chunk is found exactly.
+    """
+    if B <= 1 or n < 2 * B:
+        return list(errors(np.arange(n)))
+    probe = np.minimum(np.arange(0, n, B) + B // 2, n - 1)
+    vals = errors(probe)
+    out = [np.repeat(v, B, axis=0)[:n] for v in vals]
+    key = vals[0]
+    top = float(key.max())
+    if top > 0.0:
+        hot = key >= (1.0 - near) * top
+        idx = np.flatnonzero(np.repeat(hot, B)[:n])
+        for o, v in zip(out, errors(idx)):
+            o[idx] = v
+    return out
+
+
 def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail_s: float | None = None,
-                     keep_samples: bool = False, chunk_samples: int = CHUNK_SAMPLES) -> Simulation:
+                     keep_samples: bool = False, chunk_samples: int = CHUNK_SAMPLES,
+                     probe: bool = True) -> Simulation:
     """Simulate one segment's time law through the servo loops and measure true errors.
 
     The samples (the law's, then a settling tail holding the last command) run in chunks of
     ``chunk_samples``; ``keep_samples`` also returns the commanded and actual axes at every
-    sample (memory grows with the servo rate then).
+    sample (memory grows with the servo rate then). The loops run at every servo sample; the
+    contour and orientation errors (closest points on the reference path, the costly part)
+    are measured once per bin and at every sample where they peak (:func:`_by_bins`);
+    ``probe=False`` measures them at every sample.
     """
     dt = machine.servo_period_s
     kin = machine.kinematics
@@ -508,23 +540,30 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         reach = float(r_pos.max()) + _ORI_REACH_MM
         ref = _Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
                          extra_s=extra)
-        s_ref = _closest_points(ref, P_act, s_c, r_pos)
-        P_ref, T_ref, _ = ref.split(ref.P(s_ref))
-        T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
-        dev = P_act - P_ref
-        along = np.einsum("ij,ij->i", dev, T_ref)
-        at_end = (s_ref <= 0.0) | (s_ref >= L)
-        normal = dev - along[:, None] * T_ref
-        contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
-        overshoot = np.where(at_end, np.abs(along), 0.0)
-        if kin.five_axis:
+
+        def position_errors(i):
+            s_ref = _closest_points(ref, P_act[i], s_c[i], r_pos[i])
+            P_ref, T_ref, _ = ref.split(ref.P(s_ref))
+            T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
+            dev = P_act[i] - P_ref
+            along = np.einsum("ij,ij->i", dev, T_ref)
+            at_end = (s_ref <= 0.0) | (s_ref >= L)
+            normal = dev - along[:, None] * T_ref
+            contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
+            return contour, s_ref, np.where(at_end, np.abs(along), 0.0)
+
+        def orientation_errors(i):
             # the tool axis lags by about its angle over its turn rate along the path; where
             # it barely turns, any point nearby is about as close
-            ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act, O_cmd), -1.0, 1.0))
-            rate = np.linalg.norm(ref.O(s_c)[:, 3:6], axis=1)
-            r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos + _ORI_REACH_MM)
-            ang, s_o, turn = _closest_orientation(ref, O_act, s_c, r_ori)
-            ori, ori_over = _split_orientation_ends(ref, O_act, ang, s_o, turn, L)
+            ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act[i], O_cmd[i]), -1.0, 1.0))
+            rate = np.linalg.norm(ref.O(s_c[i])[:, 3:6], axis=1)
+            r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos[i] + _ORI_REACH_MM)
+            ang, s_o, turn = _closest_orientation(ref, O_act[i], s_c[i], r_ori)
+            return _split_orientation_ends(ref, O_act[i], ang, s_o, turn, L)
+
+        contour, s_ref, overshoot = _by_bins(b - a, B if probe else 1, position_errors)
+        if kin.five_axis:
+            ori, ori_over = _by_bins(b - a, B if probe else 1, orientation_errors)
         else:
             ori = ori_over = np.zeros(b - a)
         k = pool_argmax(contour, B)
