@@ -122,9 +122,13 @@ def test_graded_knots_fine_at_a_sharp_bend_and_the_ends_coarse_between():
     assert np.ptp(np.diff(np.unique(opt.setup(path, m, spacing_mm=0.8).knots))) < 1e-9
 
 
-def test_time_law_against_quadrature():
+@pytest.mark.parametrize("graded", [False, True])
+def test_time_law_against_quadrature(graded):
     L = 20.0
     t = feed_knots(L, 1.0)
+    if graded:  # spans from 1.6 mm at the ends to 0.4 mm in the middle (knots graded along s)
+        x = np.linspace(-1.0, 1.0, t.size - 2 * FEED_DEGREE)
+        t[FEED_DEGREE:-FEED_DEGREE] = L / 2 * (1 + np.sign(x) * (0.35 * np.abs(x) + 0.65 * x ** 2))
     c = np.full(t.size - 6, 120.0)
     c[0] = c[-1] = 0.0
     c[8] = 40.0

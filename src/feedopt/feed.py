@@ -179,8 +179,10 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
     singular; s(t_k) is the quintic Hermite interpolant through s, f and f f' at the nodes.
     """
     L = feed.length_mm
-    n_spans = feed.knots.size - 2 * FEED_DEGREE - 1
-    nodes = np.linspace(0.0, L, n_spans * nodes_per_span + 1)
+    # nodes_per_span in every knot span (the knots may be graded: fine spans get as many)
+    inner = np.unique(feed.knots)
+    nodes = np.concatenate([(inner[:-1, None] + np.diff(inner)[:, None] * (np.arange(nodes_per_span) / nodes_per_span)
+                             ).ravel(), [L]])
     # From rest s grows like t^3 and the Hermite pieces must carry the jerk there too:
     # the first and last node intervals are refined toward the ends (cubically).
     d = nodes[1]
