@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,27 +15,11 @@ from ..errors import FeedoptError, InputError
 from ..kinematics import Kinematics
 from ..toolpath import FEED, RAPID, Toolpath
 from .common import PointBuilder, iter_lines, parse_float
+from .arcs import MM_PER_INCH, _PLANES, arc_centre_from_radius, linearise_arc
+from .gcode_words import _G_GROUP, _PROGRAM_END, _PROGRAM_NAME, _Block, _g_key, _g_name, _parse_block, _raw
 
 __all__ = ["read_gcode"]
 
-MM_PER_INCH = 25.4
-#: an R-format arc's radius may fall short of half its chord by the larger of these
-ARC_RADIUS_ABS_TOL_MM = 0.002
-ARC_RADIUS_REL_TOL = 1e-3
-#: LinuxCNC's CENTER_ARC_RADIUS_TOLERANCE_MM / _INCH (rs274ngc_interp.hh), in program units:
-#: an I J K arc's end radius may differ from its start radius by this much (endpoints and
-#: centre rounded to 0.01 mm / 0.001 in), or by up to SPIRAL_RELATIVE_TOLERANCE of the radius
-#: as long as that is at most 100 times this; the arc then runs as a spiral
-CENTER_ARC_RADIUS_TOLERANCE_MM = 2 * 0.01 * math.sqrt(2)
-CENTER_ARC_RADIUS_TOLERANCE_INCH = 2 * 0.001 * math.sqrt(2)
-SPIRAL_RELATIVE_TOLERANCE = 0.001
-#: bound on the points one arc may expand to, so a hostile file cannot exhaust memory
-MAX_ARC_POINTS = 1_000_000
-#: even with a coarse tolerance an arc gets at least one point per quarter turn
-MAX_ARC_STEP_RAD = math.pi / 2
-
-#: address letters feedopt understands (others, e.g. E, U, V, W, are errors)
-ALLOWED_LETTERS = frozenset("NGMTSFXYZABCIJKRHDPQLO")
 #: letters ``ignore_words`` may not name: they number, select or shape the motion itself
 NEVER_IGNORED = frozenset("NGMOFSTXYZABCIJKR")
 #: words that only mean something to some codes, and the codes (LinuxCNC's, Fanuc's) they
@@ -58,43 +41,12 @@ _CENTRE_LETTER = {"X": "I", "Y": "J", "Z": "K"}
 _MOTION_LETTERS = frozenset("FXYZABCIJKRN")
 _MOTION_G = frozenset({0, 10, 20, 30, 200, 210, 900, 910, 930, 940})
 
-# G codes are keyed by 10 * value (G43.4 -> 434) so that G1, G01 and G1.0 are one code.
-_G_GROUP = {
-    0: "motion", 10: "motion", 20: "motion", 30: "motion",
-    40: "nonmodal", 100: "nonmodal", 280: "nonmodal", 281: "nonmodal", 300: "nonmodal",
-    301: "nonmodal", 520: "nonmodal", 530: "nonmodal", 920: "nonmodal", 921: "nonmodal",
-    922: "nonmodal", 923: "nonmodal",
-    50: "smoothing", 51: "smoothing", 80: "smoothing", 90: "exactstop",
-    150: "polar",
-    170: "plane", 180: "plane", 190: "plane",
-    200: "units", 210: "units",
-    400: "comp", 410: "comp", 411: "comp", 420: "comp", 421: "comp",
-    430: "length", 431: "length", 432: "length", 434: "length", 435: "length", 440: "length",
-    490: "length", 2340: "length",
-    500: "scaling", 501: "mirror", 690: "rotation",
-    540: "offset", 541: "offset", 550: "offset", 560: "offset", 570: "offset", 580: "offset",
-    590: "offset", 591: "offset", 592: "offset", 593: "offset",
-    610: "pathmode", 611: "pathmode", 620: "pathmode", 630: "pathmode", 640: "pathmode",
-    730: "motion", 740: "motion", 760: "motion", 800: "cancel",
-    810: "motion", 820: "motion", 830: "motion", 840: "motion", 850: "motion", 860: "motion",
-    870: "motion", 880: "motion", 890: "motion",
-    900: "distance", 910: "distance", 901: "arcdistance", 911: "arcdistance",
-    930: "feedmode", 940: "feedmode",
-    960: "spindle", 970: "spindle", 980: "retract", 990: "retract",
-}
-_UNSUPPORTED_G = {
-    160: "polar coordinate programming (G16)", 510: "scaling (G51)",
-    511: "mirror imaging (G51.1)", 680: "coordinate rotation (G68)",
-    682: "tilted working plane (G68.2)", 683: "tilted working plane (G68.3)",
-    684: "tilted working plane (G68.4)", 950: "feed per revolution (G95)",
-}
 _CYCLES = frozenset({730, 740, 760, 810, 820, 830, 840, 850, 860, 870, 880, 890})
 # Blocks kept verbatim because their axis words are not a move in program coordinates:
 # homing (the named axes end at home), frame shifts and frame resets.
 _HOMING = frozenset({280, 300})
 _FRAME_SHIFT = frozenset({100, 520, 920})
 _FRAME_RESET = frozenset({921, 922, 923})
-_PLANES = {170: (0, 1, 2), 180: (2, 0, 1), 190: (1, 2, 0)}
 _PLANE_NAME = {170: "G17 (XY)", 180: "G18 (ZX)", 190: "G19 (YZ)"}
 _TCP_ON_G = frozenset({434, 435, 2340})
 _TCP_OFF_G = frozenset({430, 431, 440, 490})
@@ -103,292 +55,6 @@ _PROGRAM_END_M = frozenset({2, 30})
 #: change end, spindle stop, coolant off): on a motion block their statement stands after the
 #: block's point(s). M3/M4/M7/M8 and the rest act before the motion and stay before it.
 _AFTER_MOTION_M = frozenset({0.0, 1.0, 2.0, 30.0, 60.0, 5.0, 9.0})
-
-_WORD = re.compile(r"([A-Za-z])[ \t]*([-+0-9.]*)")
-_NONFINITE = re.compile(r"[ \t]*([-+]?(?:nan|inf(?:inity)?))(?![a-z])", re.IGNORECASE)
-_KEYWORD = re.compile(r"(traori|trafoof)(?![a-z])", re.IGNORECASE)
-#: a program name heading the program: O and a letter (Sinumerik's ORI... and OFFN are
-#: keywords, not names); O with a number is an ordinary O word
-_PROGRAM_NAME = re.compile(r"(?:N\d+[ \t]*)?O[ \t]*(?!RI|FFN)[A-Za-z]", re.IGNORECASE)
-_PROGRAM_END = re.compile(r"(?<![A-Z])M[ \t]*0*(?:2|30)(?![0-9.])", re.IGNORECASE)
-_O_CONTROL = re.compile(r"[ \t]*(?:<|(sub|endsub|call|return|if|elseif|else|endif|do|while|"
-                        r"endwhile|repeat|endrepeat|break|continue)(?![a-z]))", re.IGNORECASE)
-
-
-# -- tokenising ------------------------------------------------------------------------------
-
-@dataclass
-class _Block:
-    """One block split into words and comments, in source order."""
-
-    line: int
-    raw: str
-    items: list[tuple[str, str]] = field(default_factory=list)
-    g: list[int] = field(default_factory=list)
-    m: list[float] = field(default_factory=list)
-    words: dict[str, float] = field(default_factory=dict)
-    keywords: list[str] = field(default_factory=list)
-    delete: bool = False
-    #: words dropped at reading because ``ignore_words`` named their unknown letter
-    ignored: list[str] = field(default_factory=list)
-
-    def has(self, letters) -> bool:
-        return any(a in self.words for a in letters)
-
-
-def _scan(text: str, path: str, n: int, ignore: frozenset = frozenset()
-          ) -> tuple[list[tuple[str, str]], bool]:
-    """Split a block into ``("w", "X-1.5")``, ``("k", "TRAORI")`` and ``("c", "(note)")`` items."""
-    items: list[tuple[str, str]] = []
-    i, end = 0, len(text)
-    while i < end and text[i].isspace():
-        i += 1
-    delete = i < end and text[i] == "/"
-    if delete:
-        i += 1
-    while i < end:
-        ch = text[i]
-        if ch.isspace():
-            i += 1
-        elif ch == "(":
-            j = text.find(")", i + 1)
-            if j < 0:
-                raise InputError(path, n, "unclosed comment: '(' without ')'")
-            items.append(("c", text[i:j + 1]))
-            i = j + 1
-        elif ch == ";":
-            # A bare ';' is how Fanuc listings show the end-of-block code, not a comment.
-            if text[i + 1:].strip():
-                items.append(("c", text[i:].rstrip()))
-            break
-        elif ch.isascii() and ch.isalpha():
-            i = _scan_word(text, i, items, path, n, ignore)
-        else:
-            raise InputError(path, n, _bad_char_message(text, i))
-    return items, delete
-
-
-def _scan_word(text: str, i: int, items: list, path: str, n: int,
-               ignore: frozenset = frozenset()) -> int:
-    """Append the word starting at ``text[i]`` (a letter) to ``items``; return where it ends."""
-    m = _KEYWORD.match(text, i)
-    if m:
-        items.append(("k", m.group(1).upper()))
-        return m.end()
-    m = _WORD.match(text, i)
-    letter, value = m.group(1).upper(), m.group(2)
-    stop = m.end()
-    if letter not in ALLOWED_LETTERS:
-        shown = text[i:stop].replace(" ", "").replace("\t", "") or letter
-        if letter in ignore:
-            items.append(("x", shown))
-            return stop
-        raise InputError(path, n, f"unknown word {shown!r}: feedopt reads the addresses "
-                         f"{' '.join(sorted(ALLOWED_LETTERS))} (--ignore-word {letter} drops "
-                         f"{letter} words)")
-    if letter == "O" and _O_CONTROL.match(text, stop):
-        raise InputError(path, n, f"O-word subroutines and control flow ({text.strip()!r}) are "
-                         "not supported; post the program without subroutines")
-    if not value:
-        if stop < len(text) and text[stop] in "#[":
-            raise InputError(path, n, _bad_char_message(text, stop))
-        nf = _NONFINITE.match(text, stop)
-        if nf:
-            parse_float(nf.group(1), path, n, f"word {letter}")
-        raise InputError(path, n, f"truncated word {letter!r}: the address has no number")
-    items.append(("w", letter + value))
-    return stop
-
-
-def _bad_char_message(text: str, i: int) -> str:
-    ch = text[i]
-    if ch == "#":
-        return "LinuxCNC parameters ('#') are not supported; post the program with plain numbers"
-    if ch in "[]":
-        return "expressions ('[ ]') are not supported; post the program with plain numbers"
-    if ch == ")":
-        return "')' without '('"
-    if ch in "+-.0123456789":
-        num = re.match(r"[-+0-9.]+", text[i:]).group(0)
-        return f"number {num!r} without an address letter"
-    return f"unexpected character {ch!r}"
-
-
-def _g_key(value: str, path: str, n: int) -> int:
-    v = parse_float(value, path, n, f"word G{value}")
-    if not 0 <= v < 1e6:  # round(v * 10) overflows for v near the float maximum
-        raise InputError(path, n, f"unknown G code G{value}")
-    key = round(v * 10)
-    if abs(v * 10 - key) > 1e-6 or key < 0:
-        raise InputError(path, n, f"unknown G code G{value}")
-    return key
-
-
-def _g_name(key: int) -> str:
-    return f"G{key // 10}" + (f".{key % 10}" if key % 10 else "")
-
-
-def _parse_block(text: str, path: str, n: int, ignore: frozenset = frozenset()) -> _Block | None:
-    """Tokenise and type one block; None for a block with nothing in it."""
-    items, delete = _scan(text, path, n, ignore)
-    ignored = [tok for kind, tok in items if kind == "x"]
-    if ignored:
-        items = [it for it in items if it[0] != "x"]
-    if not items:
-        return None
-    b = _Block(line=n, raw=_raw(items, delete) if ignored else text.strip(), items=items,
-               delete=delete, ignored=ignored)
-    for kind, tok in items:
-        if kind == "k":
-            b.keywords.append(tok)
-        elif kind == "w":
-            _type_word(b, tok[0], tok[1:], path, n)
-    return b
-
-
-def _raw(items: list[tuple[str, str]], delete: bool) -> str:
-    """The block's text rebuilt from its items (after words were dropped from it)."""
-    return ("/" if delete else "") + " ".join(tok for _, tok in items)
-
-
-def _type_word(b: _Block, letter: str, value: str, path: str, n: int) -> None:
-    if letter == "G":
-        key = _g_key(value, path, n)
-        if key in _UNSUPPORTED_G:
-            raise InputError(path, n, f"{_UNSUPPORTED_G[key]} is not supported")
-        if key not in _G_GROUP:
-            raise InputError(path, n, f"unknown G code G{value} (not supported by feedopt's "
-                             "G-code reader)")
-        b.g.append(key)
-    elif letter == "M":
-        b.m.append(parse_float(value, path, n, f"word M{value}"))
-    else:
-        if letter in b.words:
-            raise InputError(path, n, f"word {letter} appears twice in the block")
-        b.words[letter] = parse_float(value, path, n, f"word {letter}{value}")
-
-
-# -- arcs ------------------------------------------------------------------------------------
-
-def arc_centre_from_radius(s: np.ndarray, e: np.ndarray, radius: float, cw: bool,
-                           path: str, line: int) -> np.ndarray:
-    """Centre of the R-format arc from ``s`` to ``e`` (in-plane (u, v) coordinates).
-
-    A positive radius selects the arc of at most 180 deg, a negative one the longer arc.
-    """
-    chord = e - s
-    d = float(np.hypot(*chord))
-    r = abs(radius)
-    if d == 0.0:
-        raise InputError(path, line, "R-format arc with end point = start point: a full circle "
-                         "needs I J K")
-    if r == 0.0:
-        raise InputError(path, line, "arc radius R is zero")
-    half = d / 2.0
-    if half > r:
-        if half - r > max(ARC_RADIUS_ABS_TOL_MM, ARC_RADIUS_REL_TOL * r):
-            raise InputError(path, line, f"arc radius R{radius:g} is too small for the chord of "
-                             f"{d:.6g} mm between start and end point")
-        h = 0.0
-    else:
-        h = math.sqrt(r * r - half * half)
-    # For a clockwise arc of at most 180 deg the centre lies right of the chord direction.
-    right = np.array([chord[1], -chord[0]]) / d
-    side = 1.0 if cw else -1.0
-    if radius < 0:
-        side = -side
-    return (s + e) / 2.0 + side * h * right
-
-
-def spiral_radius_ok(r0: float, r1: float, abs_tol: float) -> bool:
-    """LinuxCNC's test (``arc_data_ijk``) for an I J K arc whose radii differ.
-
-    ``r0``, ``r1`` and ``abs_tol`` in the same unit (the program's, as LinuxCNC compares them).
-    Accepted when the difference is within ``abs_tol``, or within
-    :data:`SPIRAL_RELATIVE_TOLERANCE` of the larger radius and within ``100 * abs_tol``.
-    """
-    abs_err = abs(r1 - r0)
-    rel_err = abs_err / max(r0, r1)
-    return not (abs_err > 100.0 * abs_tol or (rel_err > SPIRAL_RELATIVE_TOLERANCE
-                                                and abs_err > abs_tol))
-
-
-def linearise_arc(start: np.ndarray, end: np.ndarray, centre: np.ndarray, plane: int, cw: bool,
-                  turns: int, chord_tol_mm: float, path: str, line: int,
-                  inch: bool = False) -> tuple[np.ndarray, float]:
-    """Points along a circular (or helical) arc, start excluded, end included exactly.
-
-    When the end radius differs from the start radius (within LinuxCNC's tolerance, see
-    :func:`spiral_radius_ok`), the arc is a spiral: the radius varies linearly with the angle.
-
-    Parameters
-    ----------
-    start, end : (3,) X Y Z [mm].
-    centre : (2,) centre in the plane's (u, v) coordinates [mm].
-    plane : 170, 180 or 190 (G17, G18, G19).
-    cw : True for G2.
-    turns : LinuxCNC ``P``: number of turns (1 = the shortest arc in the direction).
-    chord_tol_mm : largest distance between the arc and its chords.
-    inch : the program is in inches (the radius tolerance is LinuxCNC's inch one).
-
-    Returns
-    -------
-    points : (k, 3) array
-    length : arc length [mm] (helix length when the normal axis moves).
-    """
-    u, v, w = _PLANES[plane]
-    s_rel = start[[u, v]] - centre
-    e_rel = end[[u, v]] - centre
-    r0, r1 = float(np.hypot(*s_rel)), float(np.hypot(*e_rel))
-    if r0 == 0.0 or r1 == 0.0:
-        raise InputError(path, line, "arc radius is zero: start or end point is the centre")
-    if not (math.isfinite(r0) and math.isfinite(r1)):
-        # e.g. R99...9: the centre overflows, and the chord step below would be zero
-        raise InputError(path, line, "arc radius is too large: it overflows")
-    unit, scale = ("in", MM_PER_INCH) if inch else ("mm", 1.0)
-    tol = CENTER_ARC_RADIUS_TOLERANCE_INCH if inch else CENTER_ARC_RADIUS_TOLERANCE_MM
-    if not spiral_radius_ok(r0 / scale, r1 / scale, tol):
-        raise InputError(path, line, f"inconsistent arc: radius {r0 / scale:.6g} {unit} at the "
-                         f"start but {r1 / scale:.6g} {unit} at the end (LinuxCNC accepts a "
-                         f"difference of {tol:.4g} {unit}, or {SPIRAL_RELATIVE_TOLERANCE:.1%} of "
-                         f"the radius up to {100 * tol:.4g} {unit})")
-    a0 = math.atan2(s_rel[1], s_rel[0])
-    a1 = math.atan2(e_rel[1], e_rel[0])
-    full = float(np.hypot(*(end[[u, v]] - start[[u, v]]))) <= 1e-9 * max(1.0, r0)
-    if full:
-        sweep = 2 * math.pi
-    else:
-        sweep = (a0 - a1) % (2 * math.pi) if cw else (a1 - a0) % (2 * math.pi)
-        if sweep == 0.0:
-            # a spiral whose end lies on the start's ray: one full turn, as for a circle
-            sweep = 2 * math.pi
-    sweep += 2 * math.pi * (turns - 1)
-    if cw:
-        sweep = -sweep
-    # A spiral r = r0 + k * angle bends like a circle of radius (r^2 + 2k^2) / sqrt(r^2 + k^2)
-    # (its curvature times r^2 + k^2, the squared speed); k = 0 gives r for a circle.
-    r_max = max(r0, r1)
-    q = abs(r1 - r0) / abs(sweep) / r_max
-    r_max = r_max * (1.0 + 2.0 * q * q) / math.sqrt(1.0 + q * q) if q < 1e100 else math.inf
-    step = 4.0 * math.asin(min(1.0, math.sqrt(chord_tol_mm / (2.0 * r_max))))
-    step = min(step, MAX_ARC_STEP_RAD)
-    # a huge radius or turn count P makes the step 0 or the count inf
-    segments = abs(sweep) / step if step > 0 else math.inf
-    if not segments <= MAX_ARC_POINTS:
-        shown = math.ceil(segments) if math.isfinite(segments) else "infinitely many"
-        raise InputError(path, line, f"arc would need {shown} segments at chord tolerance "
-                         f"{chord_tol_mm:g} mm (more than {MAX_ARC_POINTS})")
-    k = max(1, math.ceil(segments))
-    t = np.arange(1, k + 1) / k
-    ang = a0 + sweep * t
-    rad = r0 + (r1 - r0) * t
-    pts = np.empty((k, 3))
-    pts[:, u] = centre[0] + rad * np.cos(ang)
-    pts[:, v] = centre[1] + rad * np.sin(ang)
-    pts[:, w] = start[w] + (end[w] - start[w]) * t
-    pts[-1] = end
-    length = math.hypot(0.5 * (r0 + r1) * sweep, end[w] - start[w])
-    return pts, length
 
 
 # -- interpretation --------------------------------------------------------------------------
