@@ -40,3 +40,28 @@ def test_ramp_cases():
     assert scurve_ramp(10.0, 2500.0, 50000.0) == (pytest.approx(np.sqrt(10 / 50000)), 0.0)
     tj, ta = scurve_ramp(200.0, 2500.0, 50000.0)
     assert tj == pytest.approx(0.05) and ta == pytest.approx(200 / 2500 - 0.05)
+
+
+def test_time_law_keeps_what_rounding_loses_on_a_long_path():
+    # s(t) = 60000 + 30 t + 50 t^2 mm: a quadratic, which the quintic Hermite reproduces, so
+    # its third difference at the servo period is zero; the float alone rounds s to 7e-12 mm,
+    # and the third difference of that is a jerk of tens of mm/s^3 (a percent of a rotary
+    # axis's limit through its q'(s)); with the low part it is gone
+    from feedopt.feed import quintic_hermite, quintic_hermite_split
+
+    x = np.linspace(0.0, 2.0, 41)
+    y, dy, d2y = 60000.0 + 30 * x + 50 * x ** 2, 30 + 100 * x, np.full(x.size, 100.0)
+    dt = 1e-4
+    t = np.arange(0.0, 2.0, dt)
+    hi, lo = quintic_hermite_split(x, y, dy, d2y, t)
+    jerk_hi = np.abs(np.diff(hi, 3)).max() / dt ** 3
+    jerk = np.abs(np.diff(hi, 3) + np.diff(lo, 3)).max() / dt ** 3
+    assert jerk_hi > 10.0 and jerk < 0.02 * jerk_hi
+    # the exact value, in two parts (60000 + 30 t + 50 t^2 with t a float: exact to 1e-18 here)
+    exact_small = 30 * t + 50 * t ** 2
+    assert np.abs((hi - 60000.0) + lo - exact_small).max() < 1e-12
+    assert np.abs(hi - (60000.0 + exact_small)).max() <= np.spacing(60000.0)  # hi: the rounded value
+    # a table looked up with the low part sees the same precision
+    qq = quintic_hermite(np.array([59990.0, 60300.0]), np.array([0.0, 310.0]), np.ones(2), np.zeros(2), hi, lo)
+    q_plain = quintic_hermite(np.array([59990.0, 60300.0]), np.array([0.0, 310.0]), np.ones(2), np.zeros(2), hi)
+    assert np.abs(np.diff(qq, 3)).max() < 0.2 * np.abs(np.diff(q_plain, 3)).max()

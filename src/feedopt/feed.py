@@ -22,6 +22,10 @@ class TimeLaw:
     s_mm: np.ndarray
     feed_mm_s: np.ndarray
     duration_s: float
+    #: what s_mm lost to rounding (s = s_mm + s_lo_mm): on a path tens of metres long a float's
+    #: last digit of s is 1e-11 mm, and the third difference at a 10 kHz servo period makes
+    #: that a jerk of some 50 mm/s^3 (times |q'(s)| on every axis), a percent of a rotary's limit
+    s_lo_mm: np.ndarray | None = None
 
     def time_at(self, s_mm: np.ndarray) -> np.ndarray:
         """t(s) by monotone interpolation of the sampled law."""
@@ -204,17 +208,21 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
     # node times (exact where s ~ t^3 at the ends, smooth to the third derivative elsewhere).
     v, acc, _ = feed.tangential(nodes)
     s = np.empty_like(t)
+    s_lo = np.empty_like(t)
     f = np.empty_like(t)
     # in chunks: the interpolants' temporaries are many times the samples' own memory
     for a in range(0, t.size, _LAW_CHUNK):
         b = min(t.size, a + _LAW_CHUNK)
-        s[a:b] = quintic_hermite(t_nodes, nodes, v, acc, t[a:b])
+        s[a:b], s_lo[a:b] = quintic_hermite_split(t_nodes, nodes, v, acc, t[a:b])
     s[0], s[-1] = 0.0, L
-    np.maximum.accumulate(s, out=s)
+    s_lo[0] = s_lo[-1] = 0.0
+    mono = np.maximum.accumulate(s)
+    s_lo[mono != s] = 0.0
+    s = mono
     for a in range(0, t.size, _LAW_CHUNK):
         b = min(t.size, a + _LAW_CHUNK)
         f[a:b] = feed.feed(s[a:b])
-    return TimeLaw(t, s, f, total)
+    return TimeLaw(t, s, f, total, s_lo.astype(np.float32))  # (a residual: float32 holds it to 1e-19 mm)
 
 
 #: servo samples of a time law evaluated at once
@@ -222,11 +230,13 @@ _LAW_CHUNK = 1 << 18
 
 
 def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,
-                    xq: np.ndarray) -> np.ndarray:
-    """Evaluate the C2 quintic Hermite interpolant of (y, y', y'') at the nodes x, at xq."""
+                    xq: np.ndarray, xq_lo: np.ndarray | None = None) -> np.ndarray:
+    """Evaluate the C2 quintic Hermite interpolant of (y, y', y'') at the nodes x, at xq
+    (plus ``xq_lo``, what xq lost to rounding: added after the exact xq - x[i])."""
     i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
     h = x[i + 1] - x[i]
-    u = np.where(h > 0, (xq - x[i]) / np.where(h > 0, h, 1.0), 0.0)
+    dx = xq - x[i] if xq_lo is None else (xq - x[i]) + xq_lo
+    u = np.where(h > 0, dx / np.where(h > 0, h, 1.0), 0.0)
     u2, u3 = u * u, u * u * u
     u4, u5 = u3 * u, u3 * u2
     h0 = 1 - 10 * u3 + 15 * u4 - 6 * u5
@@ -237,6 +247,28 @@ def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarra
     h5 = 10 * u3 - 15 * u4 + 6 * u5
     return (h0 * y[i] + h1 * h * dy[i] + h2 * h * h * d2y[i]
             + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1] + h5 * y[i + 1])
+
+
+def quintic_hermite_split(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,
+                          xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`quintic_hermite` as a float and what it loses to rounding (hi + lo): the value
+    is y[i] plus small terms (h0 = 1 - h5), summed exactly onto y[i] (two-sum)."""
+    i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
+    h = x[i + 1] - x[i]
+    u = np.where(h > 0, (xq - x[i]) / np.where(h > 0, h, 1.0), 0.0)
+    u2, u3 = u * u, u * u * u
+    u4, u5 = u3 * u, u3 * u2
+    h1 = u - 6 * u3 + 8 * u4 - 3 * u5
+    h2 = 0.5 * (u2 - 3 * u3 + 3 * u4 - u5)
+    h3 = 0.5 * (u3 - 2 * u4 + u5)
+    h4 = -4 * u3 + 7 * u4 - 3 * u5
+    h5 = 10 * u3 - 15 * u4 + 6 * u5
+    a = y[i]
+    d = (h5 * (y[i + 1] - y[i]) + h1 * h * dy[i] + h2 * h * h * d2y[i]
+         + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1])
+    hi = a + d
+    bb = hi - a
+    return hi, (a - (hi - bb)) + (d - bb)
 
 
 _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)

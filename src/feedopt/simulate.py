@@ -421,7 +421,7 @@ class _AxesTable:
             qj, _ = axes_jet(kin, self.path.position(s), self.path.orientation(s), c_start=c0)
         self.piece = (i0, i1, s, qj[:3].copy())
 
-    def __call__(self, s):
+    def __call__(self, s, s_lo=None):
         from .feed import quintic_hermite
 
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.path.length_mm)
@@ -435,7 +435,7 @@ class _AxesTable:
             self._build(start, min(n - 1, max(i1, start + self.PIECE_ROWS)))
             pc = self.piece
         _, _, st, qj = pc
-        return np.column_stack([quintic_hermite(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s)
+        return np.column_stack([quintic_hermite(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s, s_lo)
                                 for k in range(qj.shape[-1])])
 
 
@@ -501,12 +501,17 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     q_of_s = axes_table(machine, path, c_start, AXES_PER_MM)
     extra = table_points(path, c_start, 0.0)
 
+    lo_all = getattr(law, "s_lo_mm", None)
+
     def s_at(a, b):
         out = np.full(b - a, law.s_mm[-1])
+        lo = np.zeros(b - a)
         k = min(b, n_law)
         if k > a:
             out[: k - a] = law.s_mm[a:k]
-        return out
+            if lo_all is not None:
+                lo[: k - a] = lo_all[a:k]
+        return out, lo
 
     def t_at(idx):
         return np.where(idx < n_law, law.t_s[np.minimum(idx, n_law - 1)],
@@ -524,8 +529,8 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
-        s_c = s_at(a - pad_lo, b + pad_hi)
-        q_ext = q_of_s(s_c)
+        s_c, s_lo = s_at(a - pad_lo, b + pad_hi)
+        q_ext = q_of_s(s_c, s_lo)
         q_act = loops.step(q_ext, pad_lo, pad_hi)
         q_cmd, s_c = q_ext[pad_lo: q_ext.shape[0] - pad_hi], s_c[pad_lo: s_c.size - pad_hi]
         if keep_samples:

@@ -60,11 +60,14 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
         b = min(m, a + step)
         pre = min(3, a)
         s = law.s_mm[a - pre:b]
+        s_lo = getattr(law, "s_lo_mm", None)
+        s_lo = s_lo[a - pre:b] if s_lo is not None else None
         for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)),
                                         start=1):
             r = np.zeros(s.size)
             if s.size > k:
-                r[k:] = np.abs(np.diff(s, k)) / dt ** k / lim
+                d = np.diff(s, k) if s_lo is None else np.diff(s, k) + np.diff(s_lo, k)
+                r[k:] = np.abs(d) / dt ** k / lim
             if a == 0:
                 r[:k] = 0.0
             tang[kind].append(pool_max(r[pre:], B))
