@@ -221,17 +221,20 @@ def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
     assert m_pieces == pytest.approx(m_whole, rel=1e-12)
 
 
-@pytest.mark.parametrize("name,degree", [("X.velocity", 2 / 3), ("tangential.acceleration", 4 / 3),
-                                         ("C.jerk", 2.0), ("programmed_feed", 2 / 3),
-                                         ("contour_position", 4 / 3)])
-def test_linearised_rows_reach_the_limit_along_a_ray(name, degree):
+@pytest.mark.parametrize("family,degree", [("axis.velocity", 2 / 3), ("tangential.acceleration", 4 / 3),
+                                           ("axis.jerk", 2.0), ("programmed_feed", 2 / 3),
+                                           ("contour_position", 4 / 3)])
+def test_linearised_rows_reach_the_limit_along_a_ray(family, degree):
     # scaling the feed spline by lambda scales the ratio by lambda^degree (h = f^(3/2): the
     # velocity by lambda^(2/3), the jerk, made of h'^2 and h h'', by lambda^2), so the step
     # to the limit along the ray is lambda* = r^(-1/degree); the LP's row for that ratio,
     # J d <= room with J = degree * r the derivative along the ray, allows exactly that step
-    from feedopt.optimize import _degree, _room
+    from feedopt.constraints import build_constraints
+    from feedopt.machine import load_machine
+    from feedopt.optimize import _room
 
-    assert _degree(name) == pytest.approx(degree)
+    cons = build_constraints(load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml"))
+    assert {c.family: c.degree for c in cons}[family] == pytest.approx(degree)
     r = np.array([0.2, 0.5, 0.9, 0.999])
     lam = 1.0 + _room(r, 1.0 / degree) / (degree * r)
     np.testing.assert_allclose(lam, r ** (-1.0 / degree), rtol=1e-12)

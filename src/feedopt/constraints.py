@@ -177,21 +177,30 @@ class Ratios:
     #: for non-local constraints (the response model): d value / d coef over a window's
     #: control points, (n, nw), in place of the pointwise partials
     jac: np.ndarray | None = None
+    #: how the ratios scale with the feed spline, r(lambda h) = lambda^degree r(h) (Constraint)
+    degree: float = 4.0 / 3.0
 
 
 class Constraint:
     """Interface: ``ratios(geom, kin) -> Ratios``; |ratio| <= 1 (or ratio <= 1) is feasible."""
 
     family = ""
+    #: r(lambda h) = lambda^degree r(h): velocity ~ h^(2/3); acceleration ~ h^(1/3) h'; jerk ~
+    #: h'^2, h h''; a contour error ~ f^2 like the acceleration it follows (optimize's rows)
+    degree = 4.0 / 3.0
 
     def ratios(self, geom: GridGeometry, kin: Kinematic) -> Ratios:  # pragma: no cover
         raise NotImplementedError
 
 
-def _r(names, tup, limit, signed) -> Ratios:
+#: the degree of a velocity, acceleration or jerk ratio (Constraint.degree)
+KIND_DEGREE = {"velocity": 2.0 / 3.0, "acceleration": 4.0 / 3.0, "jerk": 2.0}
+
+
+def _r(names, tup, limit, signed, degree) -> Ratios:
     lim = np.asarray(limit, dtype=float)
     val, dh, dh1, dh2 = (np.atleast_2d(np.asarray(x).T).T / lim for x in tup)
-    return Ratios(tuple(names), val, dh, dh1, dh2, signed)
+    return Ratios(tuple(names), val, dh, dh1, dh2, signed, degree=degree)
 
 
 class TangentialLimit(Constraint):
@@ -200,23 +209,25 @@ class TangentialLimit(Constraint):
     def __init__(self, kind: str, limit: float):
         self.kind, self.limit = kind, limit
         self.family = f"tangential.{kind}"
+        self.degree = KIND_DEGREE[kind]
 
     def ratios(self, geom, kin):
         if self.kind == "velocity":
             z = np.zeros_like(kin.f)
-            return _r([self.family], (kin.f, kin.df, z, z), self.limit, False)
+            return _r([self.family], (kin.f, kin.df, z, z), self.limit, False, self.degree)
         tup = kin.at if self.kind == "acceleration" else kin.jt
-        return _r([self.family], tup, self.limit, True)
+        return _r([self.family], tup, self.limit, True, self.degree)
 
 
 class ProgrammedFeed(Constraint):
     """The program's F / FEDRAT caps the feed (unless --ignore-programmed-feed)."""
 
     family = "programmed_feed"
+    degree = KIND_DEGREE["velocity"]
 
     def ratios(self, geom, kin):
         z = np.zeros_like(kin.f)
-        return _r([self.family], (kin.f, kin.df, z, z), geom.feed_cap_mm_s[:, None], False)
+        return _r([self.family], (kin.f, kin.df, z, z), geom.feed_cap_mm_s[:, None], False, self.degree)
 
 
 class AxisLimit(Constraint):
@@ -228,11 +239,12 @@ class AxisLimit(Constraint):
         field = {"velocity": "vmax", "acceleration": "amax", "jerk": "jmax"}[kind]
         self.limit = machine.limit_array(field)
         self.family = f"axis.{kind}"
+        self.degree = KIND_DEGREE[kind]
 
     def ratios(self, geom, kin):
         tup = {"velocity": kin.v, "acceleration": kin.a, "jerk": kin.j}[self.kind]
         lim = self.limit if geom.scale_drive is None else self.limit[None, :] * geom.scale_drive[:, None]
-        return _r(self.names, tup, lim, True)
+        return _r(self.names, tup, lim, True, self.degree)
 
 
 class ContourError(Constraint):
@@ -274,7 +286,7 @@ class ContourError(Constraint):
         dd = [np.einsum("ni,ni->n", u, Em) for Em in E[1:]]
         scale = geom.scale_position if self.kind == "position" else geom.scale_orientation
         lim = self.limit if scale is None else (self.limit * scale)[:, None]
-        return _r([self.family], (eps, *dd), lim, False)
+        return _r([self.family], (eps, *dd), lim, False, self.degree)
 
 
 class TwoAxisContourError(Constraint):
@@ -329,7 +341,7 @@ class TwoAxisContourError(Constraint):
         eps, de_df = self._eps(geom, kin.f)
         z = np.zeros_like(eps)
         lim = self.limit if geom.scale_position is None else (self.limit * geom.scale_position)[:, None]
-        return _r([self.family], (eps, de_df * kin.df, z, z), lim, False)
+        return _r([self.family], (eps, de_df * kin.df, z, z), lim, False, self.degree)
 
 
 #: the constant feeds the response model's feasible start tries: top * ratio**k
@@ -424,7 +436,7 @@ class ResponseContour(ContourError):
         if jac is not None:
             jac = jac / np.broadcast_to(lim, eps.shape)[:, None]
         z = np.zeros((eps.size, 1))
-        return Ratios((self.family,), (eps / lim)[:, None], z, z, z, False, jac)
+        return Ratios((self.family,), (eps / lim)[:, None], z, z, z, False, jac, self.degree)
 
     @staticmethod
     def _jac(eps, grad, J, dE):

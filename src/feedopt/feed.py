@@ -148,6 +148,12 @@ def feed_knots(length_mm: float, spacing_mm: float) -> np.ndarray:
     return np.concatenate([np.zeros(FEED_DEGREE), inner, np.full(FEED_DEGREE, length_mm)])
 
 
+def span_points(breaks: np.ndarray, per_span: int) -> np.ndarray:
+    """``per_span`` equally spaced points in every interval of the sorted breaks, and the last."""
+    step = np.diff(breaks)[:, None] * (np.arange(per_span) / per_span)
+    return np.concatenate([(breaks[:-1, None] + step).ravel(), breaks[-1:]])
+
+
 def basis_matrices(knots: np.ndarray, s_mm: np.ndarray):
     """Sparse design matrices (B, B', B'') of the feed spline at s: h^(m)(s) = B^(m) @ coef.
 
@@ -184,9 +190,7 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
     """
     L = feed.length_mm
     # nodes_per_span in every knot span (the knots may be graded: fine spans get as many)
-    inner = np.unique(feed.knots)
-    nodes = np.concatenate([(inner[:-1, None] + np.diff(inner)[:, None] * (np.arange(nodes_per_span) / nodes_per_span)
-                             ).ravel(), [L]])
+    nodes = span_points(np.unique(feed.knots), nodes_per_span)
     # From rest s grows like t^3 and the Hermite pieces must carry the jerk there too:
     # the first and last node intervals are refined toward the ends (cubically).
     d = nodes[1]
@@ -229,22 +233,24 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
 _LAW_CHUNK = 1 << 18
 
 
-def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,
-                    xq: np.ndarray, xq_lo: np.ndarray | None = None) -> np.ndarray:
-    """Evaluate the C2 quintic Hermite interpolant of (y, y', y'') at the nodes x, at xq
-    (plus ``xq_lo``, what xq lost to rounding: added after the exact xq - x[i])."""
+def _hermite_basis(x: np.ndarray, xq: np.ndarray, xq_lo: np.ndarray | None = None):
+    """Interval i of every xq, its width h, and the quintic Hermite weights (h0..h5) at xq."""
     i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
     h = x[i + 1] - x[i]
     dx = xq - x[i] if xq_lo is None else (xq - x[i]) + xq_lo
     u = np.where(h > 0, dx / np.where(h > 0, h, 1.0), 0.0)
     u2, u3 = u * u, u * u * u
     u4, u5 = u3 * u, u3 * u2
-    h0 = 1 - 10 * u3 + 15 * u4 - 6 * u5
-    h1 = u - 6 * u3 + 8 * u4 - 3 * u5
-    h2 = 0.5 * (u2 - 3 * u3 + 3 * u4 - u5)
-    h3 = 0.5 * (u3 - 2 * u4 + u5)
-    h4 = -4 * u3 + 7 * u4 - 3 * u5
-    h5 = 10 * u3 - 15 * u4 + 6 * u5
+    return (i, h, 1 - 10 * u3 + 15 * u4 - 6 * u5, u - 6 * u3 + 8 * u4 - 3 * u5,
+            0.5 * (u2 - 3 * u3 + 3 * u4 - u5), 0.5 * (u3 - 2 * u4 + u5),
+            -4 * u3 + 7 * u4 - 3 * u5, 10 * u3 - 15 * u4 + 6 * u5)
+
+
+def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,
+                    xq: np.ndarray, xq_lo: np.ndarray | None = None) -> np.ndarray:
+    """Evaluate the C2 quintic Hermite interpolant of (y, y', y'') at the nodes x, at xq
+    (plus ``xq_lo``, what xq lost to rounding: added after the exact xq - x[i])."""
+    i, h, h0, h1, h2, h3, h4, h5 = _hermite_basis(x, xq, xq_lo)
     return (h0 * y[i] + h1 * h * dy[i] + h2 * h * h * d2y[i]
             + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1] + h5 * y[i + 1])
 
@@ -253,16 +259,7 @@ def quintic_hermite_split(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.
                           xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`quintic_hermite` as a float and what it loses to rounding (hi + lo): the value
     is y[i] plus small terms (h0 = 1 - h5), summed exactly onto y[i] (two-sum)."""
-    i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
-    h = x[i + 1] - x[i]
-    u = np.where(h > 0, (xq - x[i]) / np.where(h > 0, h, 1.0), 0.0)
-    u2, u3 = u * u, u * u * u
-    u4, u5 = u3 * u, u3 * u2
-    h1 = u - 6 * u3 + 8 * u4 - 3 * u5
-    h2 = 0.5 * (u2 - 3 * u3 + 3 * u4 - u5)
-    h3 = 0.5 * (u3 - 2 * u4 + u5)
-    h4 = -4 * u3 + 7 * u4 - 3 * u5
-    h5 = 10 * u3 - 15 * u4 + 6 * u5
+    i, h, _, h1, h2, h3, h4, h5 = _hermite_basis(x, xq)
     a = y[i]
     d = (h5 * (y[i + 1] - y[i]) + h1 * h * dy[i] + h2 * h * h * d2y[i]
          + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1])

@@ -15,9 +15,9 @@ from scipy import optimize, sparse
 from .constraints import (Constraint, ContourError, GridGeometry, Ratios, build_constraints, evaluate,
                           grid_geometry)
 from .errors import FeedoptError
-from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots
+from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots, span_points
 from .machine import Machine
-from .path import PathSpline
+from .path import PathSpline, graded
 
 GRID_PER_SPAN = 6
 FACTOR = 0.5
@@ -212,10 +212,7 @@ def default_knots(path: PathSpline, machine: Machine, c_start: float | None = No
     h = _window_min(s, want, reach) if reach > 0 else want.copy()
     # from rest and back to rest the feed is slow: the ends get the finest spans too
     h[0] = h[-1] = MIN_SPACING_MM
-    c = KNOT_GROWTH - 1.0
-    for _ in range(2):
-        h = np.minimum(h, np.minimum.accumulate(h - c * s) + c * s)
-        h = np.minimum(h, (np.minimum.accumulate((h + c * s)[::-1]))[::-1] - c * s)
+    h = graded(h, s, KNOT_GROWTH - 1.0)
     w = np.concatenate([[0.0], np.cumsum(np.diff(s) * 0.5 * (1.0 / h[1:] + 1.0 / h[:-1]))])
     n_spans = max(4, int(np.ceil(w[-1] - 1e-9)))
     inner = np.interp(np.linspace(0.0, w[-1], n_spans + 1), w, s)
@@ -252,8 +249,7 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     else:
         knots = feed_knots(path.length_mm, float(spacing_mm))
     inner = np.unique(knots)
-    s = np.concatenate([(inner[:-1, None] + np.diff(inner)[:, None] * (np.arange(GRID_PER_SPAN) / GRID_PER_SPAN)
-                         ).ravel(), [path.length_mm]])
+    s = span_points(inner, GRID_PER_SPAN)
     # The path's own points and the midpoints between them join the grid: a short CL chord
     # with a large rotary step is a feature far narrower than the knot spacing.
     fit = path.s_fit_mm if path.s_fit_mm is not None else path.s_cl_mm
@@ -587,9 +583,9 @@ class _Window:
         #: grid points with a row in this LP (a step that breaks a limit elsewhere needs rows there)
         self.row_points = np.zeros(self.g.size, dtype=bool)
         for r in rs:
+            p = 1.0 / r.degree
             for m in range(r.value.shape[1]):
                 y = r.value[:, m]
-                p = 1.0 / _degree(r.names[min(m, len(r.names) - 1)])
                 for sign in ((1.0, -1.0) if r.signed else (1.0,)):
                     z = sign * y
                     # Between the uniform points the path's own points only add a row where
@@ -637,17 +633,6 @@ class _Window:
         if not blocks:
             return None, None
         return sparse.vstack(blocks).tocsr(), np.concatenate(rhs_all)
-
-
-def _degree(name: str) -> float:
-    """How a ratio scales with the feed spline: r(lambda h) = lambda^degree r(h) (velocity
-    ~ h^(2/3); acceleration ~ h^(1/3) h'; jerk ~ h'^2, h h''; a contour error ~ f^2 as the
-    acceleration it follows)."""
-    if name.endswith("velocity") or name == "programmed_feed":
-        return 2.0 / 3.0
-    if name.endswith("jerk"):
-        return 2.0
-    return 4.0 / 3.0
 
 
 def _room(z: np.ndarray, p: float) -> np.ndarray:

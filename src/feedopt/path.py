@@ -173,11 +173,8 @@ def grade_points(P: np.ndarray, O: np.ndarray | None, growth: float = 1.3,
     h = np.minimum(np.concatenate([[L[0]], L]), np.concatenate([L, [L[-1]]]))
     if spacing_mm is not None:
         h = np.minimum(h, spacing_mm)
-    # Grade: a 1-D Lipschitz envelope, spacing grows by (growth - 1) per unit length.
+    h = graded(h, x, growth - 1.0)
     c = growth - 1.0
-    for _ in range(2):
-        h = np.minimum(h, np.minimum.accumulate(h - c * x) + c * x)
-        h = np.minimum(h, (np.minimum.accumulate((h + c * x)[::-1]))[::-1] - c * x)
     need = L > growth * np.minimum(h[:-1], h[1:])
     if not need.any():
         return P, O, np.arange(n)
@@ -200,6 +197,15 @@ def grade_points(P: np.ndarray, O: np.ndarray | None, growth: float = 1.3,
         counts.append(frac.size)
     orig = np.concatenate([[0], np.cumsum(counts)])
     return np.vstack(pieces_P), (np.vstack(pieces_O) if O is not None else None), orig
+
+
+def graded(h: np.ndarray, x: np.ndarray, rate: float) -> np.ndarray:
+    """The largest spacing <= h (n,) at the sorted positions x that grows by at most ``rate``
+    per unit length: h(x) <= h(x') + rate |x - x'| (a 1-D Lipschitz envelope, two sweeps)."""
+    for _ in range(2):
+        h = np.minimum(h, np.minimum.accumulate(h - rate * x) + rate * x)
+        h = np.minimum(h, (np.minimum.accumulate((h + rate * x)[::-1]))[::-1] - rate * x)
+    return h
 
 
 def fit_path(P_mm: np.ndarray, O: np.ndarray | None = None, smoothing_mm: float | None = None,

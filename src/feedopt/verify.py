@@ -56,12 +56,12 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
     # in chunks of whole bins (with the three samples before each for the differences): the
     # law holds every servo sample, and a long program has tens of millions of them
     step = max(B, (CHUNK // B) * B)
+    lo_all = getattr(law, "s_lo_mm", None)  # (what s lost to rounding, feed.TimeLaw)
     for a in range(0, m, step):
         b = min(m, a + step)
         pre = min(3, a)
         s = law.s_mm[a - pre:b]
-        s_lo = getattr(law, "s_lo_mm", None)
-        s_lo = s_lo[a - pre:b] if s_lo is not None else None
+        s_lo = lo_all[a - pre:b] if lo_all is not None else None
         for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)),
                                         start=1):
             r = np.zeros(s.size)
