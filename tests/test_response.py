@@ -284,3 +284,85 @@ def test_whole_segment_errors_in_pieces_equal_one_piece(monkeypatch):
     assert set(whole) == {"contour_position", "contour_orientation"}
     for k in whole:
         np.testing.assert_allclose(pieces[k], whole[k], rtol=1e-9, atol=1e-12)
+
+
+def test_a_grid_point_at_a_cusp_takes_the_direction_the_axis_arrived_in(tmp_path):
+    """At a cusp of the tool-axis path the reference lies along the direction the axis
+    arrived in, on both sides. A grid point that falls on the cusp has a turn rate of only
+    what is left there (here a slow tilt drift, sideways), so its own O' direction would
+    count pure lag along the turn as contour error. A lag along the turn is no contour error
+    at the cusp's grid point (before: the full lag there)."""
+    from feedopt.constraints import ResponseContour, grid_geometry
+
+    s = np.linspace(0, 40, 81)
+    tilt, az = np.radians(20.0) + 2e-5 * s, 0.6 * np.sin(2 * np.pi * s / 40)
+    O = np.c_[np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)]
+    P = np.c_[s, 5 * np.sin(2 * np.pi * s / 80), np.zeros_like(s)]
+    src = tmp_path / "cusp.csv"
+    src.write_text("x,y,z,i,j,k\n" + "".join(",".join(f"{v:.9f}" for v in np.r_[p, o]) + "\n"
+                                             for p, o in zip(P, O)))
+    res = compute(src, AC, RunOptions(verify=False))
+    path, m = res.schedules[0].segment.path, res.machine
+    # the first cusp: where the turn rate is least near x = 10
+    fine = np.linspace(8.0, 12.0, 40001)
+    s_c = fine[np.argmin(np.linalg.norm(path.orientation(fine)[1], axis=1))]
+    grid = s_c + np.array([-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3])
+    g = grid_geometry(path, m, grid, np.full(grid.size, np.inf))
+    rate = np.linalg.norm(path.orientation(grid)[1], axis=1)
+    assert rate[3] > 1e-6 and rate[3] < 0.1 * min(rate[2], rate[4])  # not still, but a dip
+    u = g.turn[2]
+    assert abs(g.turn[3] @ u) > 0.999
+    # axis errors whose tool-axis part is a pure lag of 0.5 mrad along u (command - actual = +u)
+    E = np.tile(0.5e-3 * u, (grid.size, 1))
+    e = np.einsum("nki,ni->nk", np.linalg.pinv(g.JO), E)
+    c = ResponseContour("orientation", m, None)
+    eps = c._normal(g, e)[0]
+    assert eps[3] < 0.02 * 0.5e-3, eps
+    # and what the cusp's point predicts is in line with its neighbours'
+    assert eps[3] <= max(eps[2], eps[4]), eps
+
+
+def test_a_lag_along_a_bending_path_is_off_it_by_half_the_lag_squared_times_the_curvature(tmp_path):
+    """The reference bends away from its tangent: an actual tooltip (tool axis) lagging by
+    ell along the tangent lies ell^2 / (2 R) off a circle of radius R, with no normal error
+    at all. The model's contour errors of a pure lag, against the exact distances: to the
+    circle of radius 5 mm (tooltip), and the angle to a small circle of 3 deg (tool axis,
+    geodesic curvature cot 3 deg = 19 /rad) found by a dense search."""
+    from feedopt.constraints import ResponseContour, grid_geometry
+
+    R, rho = 5.0, np.radians(3.0)
+    s = np.linspace(0.0, 20.0, 201)
+    phi = s / R
+    P = np.c_[R * np.cos(phi), R * np.sin(phi), np.zeros_like(s)]
+    O = np.c_[np.sin(rho) * np.cos(phi), np.sin(rho) * np.sin(phi), np.full_like(s, np.cos(rho))]
+    src = tmp_path / "circle.csv"
+    src.write_text("x,y,z,i,j,k\n" + "".join(",".join(f"{v:.9f}" for v in np.r_[p, o]) + "\n"
+                                             for p, o in zip(P, O)))
+    res = compute(src, AC, RunOptions(verify=False))
+    path, m = res.schedules[0].segment.path, res.machine
+    # (the grid covers the path: a lag reaches behind each point)
+    whole = np.linspace(0.0, path.length_mm, 801)
+    inner = (whole > 5.0) & (whole < 15.0)
+    grid = whole[inner]
+    g = grid_geometry(path, m, whole, np.full(whole.size, np.inf)).subset(np.flatnonzero(inner))
+
+    def contour(kind, E):
+        J = g.JP if kind == "position" else g.JO
+        e = np.einsum("nki,ni->nk", np.linalg.pinv(J), E)
+        return ResponseContour(kind, m, None)._normal(g, e)[0]
+
+    ell = 0.05
+    eps = contour("position", ell * g.tangent)
+    np.testing.assert_allclose(eps, np.hypot(R, ell) - R, rtol=2e-3)
+    # the angle from the lagging axis to the small circle, by a dense search of the circle
+    ell_o = 2e-3
+    eps_o = contour("orientation", ell_o * g.turn)
+    Oc = path.orientation(grid)[0]
+    Oa = Oc - ell_o * g.turn
+    Oa /= np.linalg.norm(Oa, axis=1, keepdims=True)
+    fine = np.linspace(0.0, 20.0, 400001)
+    Of = path.orientation(fine)[0]
+    Of /= np.linalg.norm(Of, axis=1, keepdims=True)
+    exact = np.array([np.arccos(np.clip((Of @ a).max(), -1.0, 1.0)) for a in Oa])
+    assert 0.5 * ell_o ** 2 / np.tan(rho) == pytest.approx(exact.mean(), rel=0.02)
+    np.testing.assert_allclose(eps_o, exact, rtol=0.02)

@@ -27,6 +27,10 @@ from .path import PathSpline
 _H_FLOOR = 1e-12
 #: a tool axis turning slower than this [rad/mm] is taken as still (its turn direction is noise)
 _STILL_TURN = 1e-6
+#: a grid point whose turn rate is below this share of both its neighbours' sits at a cusp of
+#: the tool-axis path: its rate is what is left of the turn there (a lateral drift, the
+#: fit's third-order terms), so its direction is not the path's
+_TURN_DIP = 0.1
 
 
 @dataclass(frozen=True)
@@ -59,13 +63,32 @@ class GridGeometry:
     #: point's axis stands behind the cusp's along that direction; zeros where there is none
     cusp_u: np.ndarray | None = None
     cusp_off: np.ndarray | None = None
+    #: how the tooltip path and the tool-axis path bend, on the whole grid (a subset keeps the
+    #: whole): (x, k), x (N,) their arc lengths (s, mm; the tool axis's own, rad) and k (N, 3)
+    #: their curvature vectors (P'', mm^-1; dt/dsigma tangent to the unit sphere, rad^-1, zero
+    #: where the axis is still); and each point's x (n,)
+    bend_position: tuple | None = None
+    bend_orientation: tuple | None = None
+    arc_orientation: np.ndarray | None = None
+    #: (n, 2) each: the arc lengths before and after each point over which the path's
+    #: tangent turns by BEND_REACH_RAD: its bend is integrated within them alone (past a
+    #: sharper turn the nearest point is no longer where the lag reaches, and at a cusp the
+    #: path folds back: the cusp term measures the lead past it)
+    reach_position: np.ndarray | None = None
+    reach_orientation: np.ndarray | None = None
+
+    #: fields that describe the whole grid, not its points
+    _WHOLE = ("bend_position", "bend_orientation")
 
     def subset(self, idx: np.ndarray) -> "GridGeometry":
         """The same geometry at a subset of the grid points."""
         from dataclasses import fields
 
-        return GridGeometry(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[idx])
-                               for f in fields(self)})
+        def part(name):
+            v = getattr(self, name)
+            return v if v is None or name in self._WHOLE else v[idx]
+
+        return GridGeometry(**{f.name: part(f.name) for f in fields(self)})
 
 
 def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm_s: np.ndarray,
@@ -83,14 +106,82 @@ def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm
     # Where the tool axis all but stops turning (a cusp falling on a grid point), O' has no
     # direction worth the name: such points take the direction it last turned in.
     still = n1[:, 0] < _STILL_TURN
+    if s.size > 2:
+        # At a cusp the reference path lies along the direction the axis arrived in on both
+        # sides (it turns back along it): the error along that direction is lag, not contour
+        # error, however its residual rate points at the cusp itself.
+        still[1:-1] |= n1[1:-1, 0] < _TURN_DIP * np.minimum(n1[:-2, 0], n1[2:, 0])
     if still.any() and not still.all():
         last = np.maximum.accumulate(np.where(still, -1, np.arange(s.size)))
         first = int(np.argmax(~still))
         turn = turn[np.where(last < 0, first, last)]
     cusp_u, cusp_off = orientation_cusps(s, Oj[0], O1, turn)
+    # d turn / d sigma = (O'' - (O'' . t) t) / |O'|^2, tangent to the sphere; none at a point
+    # that takes its direction from a neighbour (the cusp term handles the fold there)
+    O2 = Oj[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k_o = (O2 - np.einsum("ni,ni->n", O2, turn)[:, None] * turn) / np.where(still, np.inf, n1[:, 0] ** 2)[:, None]
+    k_o = k_o - np.einsum("ni,ni->n", k_o, Oj[0])[:, None] * Oj[0]
+    k_o = np.where(np.isfinite(k_o), k_o, 0.0)
+    sigma = np.concatenate([[0.0], np.cumsum(0.5 * (n1[1:, 0] + n1[:-1, 0]) * np.diff(s))])
     return GridGeometry(s, qj[0], qj[1], qj[2], qj[3], JP, JO, Pj[1], turn,
                         np.broadcast_to(np.asarray(feed_cap_mm_s, dtype=float), s.shape).copy(),
-                        np.ones(s.shape), np.ones(s.shape), np.ones(s.shape), cusp_u, cusp_off)
+                        np.ones(s.shape), np.ones(s.shape), np.ones(s.shape), cusp_u, cusp_off,
+                        (s, Pj[2]), (sigma, k_o), sigma, _turn_reach(s, Pj[2], Pj[1]), _turn_reach(sigma, k_o, turn))
+
+
+#: the turn of the path's tangent [rad] within which a lag's bend is integrated (a chord of
+#: directions 2 sin(t/2) against the nearest point's sin t: 3.5% apart at 0.5 rad)
+BEND_REACH_RAD = 0.5
+
+
+def _turn_reach(x: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(n, 2): the arc lengths before and after each point where the tangent d has turned by
+    BEND_REACH_RAD (the path's ends where it turns less). Between two grid points it turns
+    by its bend or by the angle between their tangents, whichever is more: at a cusp the
+    bend is far narrower than the grid, and the tangent reverses."""
+    kn = np.linalg.norm(k, axis=1)
+    step = np.maximum(0.5 * (kn[1:] + kn[:-1]) * np.diff(x),
+                      np.arccos(np.clip(np.einsum("ni,ni->n", d[1:], d[:-1]), -1.0, 1.0)))
+    theta = np.concatenate([[0.0], np.cumsum(step)])
+    # (strictly increasing for the inverse: straight stretches turn by nothing)
+    theta = theta + 1e-12 * np.arange(theta.size)
+    return np.column_stack([np.interp(theta - BEND_REACH_RAD, theta, x),
+                            np.interp(theta + BEND_REACH_RAD, theta, x)])
+
+
+#: nodes of the composite Simpson rule (4 pieces) that integrates the bend over a lag
+_BEND_T = np.linspace(0.0, 1.0, 5)
+_BEND_W = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) / 12.0
+
+
+def bend_offset(bend: tuple, x0: np.ndarray, lag: np.ndarray, reach: np.ndarray | None = None):
+    r"""How far the path at arc length :math:`x_1 = x_0 - \ell` lies off its tangent line at x0
+    (n, 3), :math:`D = \int_{x_0}^{x_1} (x_1 - t)\, k(t)\, dt`, and :math:`dD/dx_1` (about
+    :math:`\int_{x_0}^{x_1} k\, dt`; exactly the derivative of the D returned).
+
+    A point lagging by :math:`\ell` along the tangent is nearest the path near x1 (to first
+    order); k varies along the path (a corner's bend is often shorter than the lag), so it
+    is integrated, not taken at x0: composite Simpson on 4 pieces of the curvature
+    interpolated on the whole grid. x1 stays on the path, and within ``reach`` (n, 2).
+    """
+    x_all, k_all = bend
+    lo, hi = (x_all[0], x_all[-1]) if reach is None else (reach[:, 0], reach[:, 1])
+    x1 = np.clip(x0 - lag, lo, hi)
+    h = x1 - x0
+    t = x0[:, None] + h[:, None] * _BEND_T
+    # k linear between the grid points (np.interp's), and its slope there
+    i = np.clip(np.searchsorted(x_all, t, side="right") - 1, 0, x_all.size - 2)
+    dx = x_all[i + 1] - x_all[i]
+    slope = (k_all[i + 1] - k_all[i]) / np.where(dx > 0, dx, np.inf)[..., None]
+    k = k_all[i] + slope * (t - x_all[i])[..., None]                       # (n, 5, 3)
+    c = _BEND_W * (1.0 - _BEND_T)
+    D = np.einsum("np,npc->nc", (h * h)[:, None] * c, k)
+    # the derivative of this D in x1 (= in h): its weights and its nodes move with h
+    dD = np.einsum("np,npc->nc", (2.0 * h)[:, None] * c, k) \
+        + np.einsum("np,npc->nc", (h * h)[:, None] * (c * _BEND_T), slope)
+    dD[x1 != x0 - lag] = 0.0  # (held at the path's ends)
+    return D, dD
 
 
 def orientation_cusps(s: np.ndarray, O: np.ndarray, O1: np.ndarray, turn: np.ndarray):
@@ -397,18 +488,34 @@ class ResponseContour(ContourError):
         Position: the part of the error normal to the path. Orientation: the part normal to
         the direction the tool axis turns, and near a cusp of the tool-axis path (see
         :func:`orientation_cusps`) also the lead past the cusp,
-        :math:`\sqrt{|N E|^2 + \max(0, (O - O_c) \cdot u - E \cdot u)^2}` (the actual axis is O - E).
+        :math:`\sqrt{|w|^2 + \max(0, (O - O_c) \cdot u - E \cdot u)^2}` (the actual axis is O - E).
+        Both to second order in the lag :math:`\ell = E \cdot d` along the path, which bends
+        away from its tangent d (:func:`bend_offset`): :math:`w = N E + D(\ell)`, with
+        :math:`D = \tfrac12 \ell^2 k` where the curvature vector k is constant.
         """
         J, d = self.frame(geom)
         E = np.einsum("nik,nk->ni", J, e)
-        N0 = E - np.einsum("ni,ni->n", E, d)[:, None] * d
-        eps2 = np.einsum("ni,ni->n", N0, N0)
+        ell = np.einsum("ni,ni->n", E, d)
+        N0 = E - ell[:, None] * d
         g = N0
+        bend = geom.bend_position if self.kind == "position" else geom.bend_orientation
+        if bend is not None:
+            # The path bends away from its tangent: an actual point lagging by ell along it
+            # lies D off the path even with no normal error (1/2 ell^2 k at a constant bend k),
+            # r = -(N E + D). d|w| = (N w - (w . dD/dx1) d) . dE / |w|, as x1 = x0 - E . d.
+            if self.kind == "position":
+                D, dD = bend_offset(bend, geom.s, ell, geom.reach_position)
+            else:
+                D, dD = bend_offset(bend, geom.arc_orientation, ell, geom.reach_orientation)
+            N0 = N0 + D
+            g = N0 - np.einsum("ni,ni->n", N0, d)[:, None] * d \
+                - np.einsum("ni,ni->n", N0, dD)[:, None] * d
+        eps2 = np.einsum("ni,ni->n", N0, N0)
         if self.kind == "orientation" and geom.cusp_u is not None:
             # the actual axis is O - E (e = command - actual): ahead of the cusp by -E.u
             ahead = np.maximum(geom.cusp_off - np.einsum("ni,ni->n", E, geom.cusp_u), 0.0)
             eps2 = eps2 + ahead * ahead
-            g = N0 - ahead[:, None] * geom.cusp_u
+            g = g - ahead[:, None] * geom.cusp_u
         eps = np.sqrt(eps2)
         return eps, np.where(eps[:, None] > 0, g / np.where(eps > 0, eps, 1.0)[:, None], 0.0), J
 
