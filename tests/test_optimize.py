@@ -240,3 +240,57 @@ def test_linearised_rows_reach_the_limit_along_a_ray(family, degree):
     np.testing.assert_allclose(lam, r ** (-1.0 / degree), rtol=1e-12)
     # at the limit the row is the plain linearisation's
     assert _room(np.array([1.0]), 1.0 / degree)[0] == pytest.approx(0.0, abs=1e-15)
+
+
+def _corner_program(path):
+    """Two 20 mm lines meeting at a right angle, the tool tilt swinging: the corner is a
+    segment end, and the second segment starts with a tight turn the feed dips into."""
+    a = np.linspace(0, 20, 41)
+    P = np.r_[np.c_[a, np.zeros_like(a), np.zeros_like(a)], np.c_[np.full(40, 20.0), a[1:], np.zeros(40)]]
+    tilt = np.radians(15 + 5 * np.sin(np.arange(P.shape[0]) / 10))
+    O = np.c_[np.sin(tilt), np.zeros_like(tilt), np.cos(tilt)]
+    path.write_text("x,y,z,i,j,k\n" + "".join(",".join(f"{v:.6f}" for v in np.r_[p, o]) + "\n"
+                                              for p, o in zip(P, O)))
+    return path
+
+
+def test_knots_split_by_time_keep_the_first_feed_and_shorten_the_cycle(tmp_path, monkeypatch):
+    """Knots by time: where the first solve leaves more than SPLIT_FREE_SHARE of its time with
+    no limit near binding, its slow spans there are split and solved again. The old knots
+    stay, so the first feed is exactly a spline of the new ones (its values at 2,000 points to
+    1e-9 of its peak); the second schedule is no slower and, as the simulation finds, has less
+    free time, within every limit."""
+    from scipy.sparse.linalg import spsolve
+
+    from feedopt import optimize as opt
+    from feedopt.feed import basis_matrices
+    from feedopt.pipeline import compute
+
+    src = _corner_program(tmp_path / "corner.csv")
+    machine = ROOT / "configs" / "thesis-5axis-ac.yaml"
+    monkeypatch.setattr(opt, "SPLIT_FREE_SHARE", 2.0)   # first solves only
+    first = compute(src, machine, RunOptions())
+    monkeypatch.undo()
+    sc = first.schedules[1]
+    prob, coef = sc.problem, sc.feed.coef
+    _, _, share = opt.free_spans(prob, coef)
+    assert share > opt.SPLIT_FREE_SHARE
+    knots = opt.split_knots(prob, coef)
+    old, new = np.unique(prob.knots), np.unique(knots)
+    assert np.isin(old, new).all() and new.size > old.size
+    assert np.diff(new).min() >= opt.MIN_SPLIT_MM * (1 - 1e-9)
+    s = np.linspace(0.0, prob.path.length_mm, 2000)
+    grid = np.unique(np.r_[s, prob.geom.s])
+    B = basis_matrices(knots, grid)[0]
+    c_new = spsolve((B.T @ B).tocsc(), B.T @ (basis_matrices(prob.knots, grid)[0] @ coef))
+    h_old = basis_matrices(prob.knots, s)[0] @ coef
+    assert np.abs(basis_matrices(knots, s)[0] @ c_new - h_old).max() <= 1e-9 * h_old.max()
+
+    second = compute(src, machine, RunOptions())
+    v1, v2 = first.summary["verified"], second.summary["verified"]
+    assert v1["ok"] and v2["ok"] and v2["first_simulation_ok"]
+    assert second.summary["cycle_time_s"] < first.summary["cycle_time_s"]
+    assert v2["free_time_fraction"] < v1["free_time_fraction"] - 0.02
+    assert second.schedules[1].problem.stats["split_spans"] == new.size - 1
+    p2 = second.schedules[1].problem
+    assert p2.max_ratio(second.schedules[1].feed.coef) <= 1.0 + 1e-9

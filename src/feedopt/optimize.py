@@ -54,6 +54,14 @@ BETWEEN_PIECE = 4096
 #: points per grid interval (less one) that look for ratios peaking between grid points, the
 #: excess tolerated there, and the rounds of adding such peaks to the grid
 REFINE_SUB, REFINE_TOL, REFINE_ROUNDS = 4, 2e-3, 3
+#: knots by time: spans that take longer than SPAN_TIME_S at the first solve's feed, in the
+#: stretches where no limit is near binding, are split into spans of about that time (none
+#: shorter than MIN_SPLIT_MM); the feed can then bend where it is slow (a dip to a few mm/s at
+#: a sharp corner spans 0.1 mm, a tenth of the graded knots' finest)
+SPAN_TIME_S, MIN_SPLIT_MM, MAX_SPLIT = 5e-3, 0.01, 16
+#: the second solve runs when the first leaves more than this share of its time with no
+#: predicted ratio within FREE_MARGIN of its limit (the verifier's free time, on the grid)
+SPLIT_FREE_SHARE, FREE_MARGIN = 0.10, 0.10
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -904,6 +912,93 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
     return prob, coef
 
 
+def free_spans(prob: Problem, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per knot span, its time [s] at the feed and whether a grid interval in it has no
+    predicted ratio within FREE_MARGIN of its limit; and that free share of the cycle time."""
+    inner = np.unique(prob.knots)
+    h = np.maximum(prob.quad_B @ coef, 1e-12)
+    # quad points come span by span, _GL_X.size to a span
+    span_t = (prob.quad_w * h ** (-2 / 3)).reshape(-1, _GL_X.size).sum(axis=1)
+    s = prob.geom.s
+    worst = _pointwise_worst(prob, coef)
+    mid = 0.5 * (s[1:] + s[:-1])
+    # (midpoint rule: the ends' zero feed would make the trapezoid's time infinite)
+    dt = np.diff(s) * np.maximum(basis_matrices(prob.knots, mid)[0] @ coef, 1e-12) ** (-2 / 3)
+    free = (worst[1:] < 1.0 - FREE_MARGIN) & (worst[:-1] < 1.0 - FREE_MARGIN)
+    span_of = np.clip(np.searchsorted(inner, mid, side="right") - 1, 0, inner.size - 2)
+    free_span = np.bincount(span_of[free], minlength=inner.size - 1) > 0
+    share = float((dt * free).sum() / max(dt.sum(), 1e-300))
+    return span_t, free_span, share
+
+
+def split_knots(prob: Problem, coef: np.ndarray) -> np.ndarray | None:
+    """The feed's knots with the slow spans of the free stretches split by time (SPAN_TIME_S),
+    or None when the first solve leaves little free time or no span to split.
+
+    The old knots stay (knot insertion): the first solve's feed is exactly a spline of the new
+    knots, so the second solve starts from it and re-optimises only where knots were added.
+    A free span's neighbours split as well: a dip's flanks are where the feed bends.
+    """
+    span_t, free_span, share = free_spans(prob, coef)
+    prob.stats["free_share_first"] = share
+    if share <= SPLIT_FREE_SHARE:
+        return None
+    inner = np.unique(prob.knots)
+    near = free_span.copy()
+    near[1:] |= free_span[:-1]
+    near[:-1] |= free_span[1:]
+    width = np.diff(inner)
+    n = np.where(near, np.ceil(span_t / SPAN_TIME_S), 1.0)
+    n = np.clip(np.minimum(n, np.floor(width / MIN_SPLIT_MM)), 1, MAX_SPLIT).astype(int)
+    if not (n > 1).any():
+        return None
+    # every span cut in n equal pieces (n = 1 keeps it)
+    pieces = inner[:-1, None] + width[:, None] * (np.arange(MAX_SPLIT) / n[:, None])
+    new_inner = np.concatenate([pieces[np.arange(MAX_SPLIT) < n[:, None]], inner[-1:]])
+    return np.concatenate([np.zeros(FEED_DEGREE), new_inner, np.full(FEED_DEGREE, inner[-1])])
+
+
+def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[Problem, np.ndarray]:
+    """Second solve on knots split by time (:func:`split_knots`), from the first's feed; the
+    first is kept when there is nothing to split or the second is not faster."""
+    knots = split_knots(prob, coef)
+    if knots is None:
+        return prob, coef
+    path, machine, cap, _, c_start, programmed = prob.setup_args
+    cand = setup(path, machine, cap, knots, c_start, programmed, prob.extra_s)
+    cand.stats = prob.stats
+    # exact: the old spline lies in the new knots' space, and the grid determines it
+    from scipy.sparse.linalg import spsolve
+
+    B = cand.B[0]
+    h_old = basis_matrices(prob.knots, cand.geom.s)[0] @ coef
+    start = spsolve((B.T @ B).tocsc(), B.T @ h_old)
+    start = np.clip(start, 0.0, None)
+    start[0] = start[-1] = 0.0
+    if cand.max_ratio(start) > 1.0:
+        # the new grid points see the old feed between the old ones
+        start = _taper_down(cand, start)
+        if start is None:
+            return prob, coef
+    inner = np.unique(knots)
+    added = inner[~np.isin(inner, prob.knots)]
+    # the control points whose support holds an added knot are re-optimised
+    first = np.searchsorted(knots, added, side="left") - FEED_DEGREE - 1
+    only = np.zeros(cand.n_coef, dtype=bool)
+    for d in range(FEED_DEGREE + 2):
+        only[np.clip(first + d, 0, cand.n_coef - 1)] = True
+    # (on the new knots' quadrature: near the ends, where h -> 0, the old one's differs)
+    T_old = cand.time(start)[0]
+    lp_before = cand.stats.get("lp", 0)
+    new = solve(cand, start, max_iter=max_iter, only=only, sweeps=1)
+    cand, new = refine(cand, new)
+    cand.stats["split_lp"] = cand.stats.get("lp", 0) - lp_before
+    cand.stats["split_spans"] = int(inner.size - 1)
+    if cand.time(new)[0] >= T_old:
+        return prob, coef
+    return cand, new
+
+
 def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
                      spacing_mm: float | None = None, c_start: float | None = None,
                      programmed_feed: bool = True, max_iter: int = 40) -> tuple[FeedSpline, Problem]:
@@ -916,5 +1011,7 @@ def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
     t0 = time.perf_counter()
     coef = solve(prob, coef0, max_iter=max_iter)
     prob, coef = refine(prob, coef)
+    if spacing_mm is None:
+        prob, coef = resolve_split(prob, coef, max_iter)
     prob.stats["seconds"] = time.perf_counter() - t0
     return FeedSpline(prob.knots, coef, path.length_mm), prob
