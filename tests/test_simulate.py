@@ -201,9 +201,10 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
     assert one.contour_mm.max() == pytest.approx(dist[inside].max(), rel=1e-3)
     ori_all, _ = closest_orientation(path, O_act, split_ends=True)
     assert one.orientation_rad.max() == pytest.approx(ori_all.max(), rel=1e-3)
-    # drive ratios by differences of the kept commands
+    # drive ratios by differences of the kept commands (floats: the ratios also count what
+    # rounding took from them, a few 1e-16 rad, 1e-7 of the jerk at 10 kHz)
     jerk = np.abs(np.diff(one.q_cmd[: law.t_s.size - 1], 3, axis=0)) / m.servo_period_s ** 3
-    assert one.drive_ratio["jerk"] == pytest.approx((jerk / m.limit_array("jmax")).max(axis=0), rel=1e-12)
+    assert one.drive_ratio["jerk"] == pytest.approx((jerk / m.limit_array("jmax")).max(axis=0), rel=1e-6)
     assert one.axis_ratio["jerk"].max() == pytest.approx(max(one.drive_ratio["jerk"]), rel=1e-12)
     # a bin holds B samples: the bins' maxima are the samples' maxima
     assert one.contour_mm.size == -(-one.n_samples // B)
@@ -266,3 +267,22 @@ def test_errors_measured_per_bin_agree_with_every_sample():
     free = [free_time(limit_ratios(s, sc.law, r.machine)) for s in sims]
     assert free[0][1] == free[1][1]
     assert abs(free[0][0] - free[1][0]) <= 0.005 * free[0][1]
+
+
+def test_a_c_axis_wound_through_many_turns_measures_the_same_drive_ratios():
+    """A C axis 80 turns from zero (a long wound pass) holds ~500 rad: one rounding of its
+    commanded value is 1e-13 rad, and the third difference at 10 kHz makes that a jerk of
+    ~1 rad/s^3, 0.3% of the C limit. The commands' rounding is kept apart (hi + lo), so the
+    simulated drive ratios are those of the same motion near zero (within 2e-5: the axes
+    table's own values at 500 rad carry a rounding of 1e-13 rad, 20 nodes to the mm, whose
+    interpolant's third derivative is ~1e-5 of the limit; before: 6e-4)."""
+    from feedopt.simulate import axes_table
+
+    m, sc = _blade_schedule()
+    path, law = sc.segment.path, sc.law
+    c0 = float(axes_table(m, path, sc.segment.c_start)(np.array([0.0]))[0, -1])
+    near = simulate_segment(m, path, law, c0)
+    far = simulate_segment(m, path, law, c0 + 2 * np.pi * 80)
+    for k in near.drive_ratio:
+        np.testing.assert_allclose(far.drive_ratio[k], near.drive_ratio[k], rtol=2e-5, atol=1e-9)
+    np.testing.assert_allclose(far.contour_mm, near.contour_mm, rtol=0, atol=1e-7)

@@ -256,10 +256,10 @@ def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarra
 
 
 def quintic_hermite_split(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,
-                          xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                          xq: np.ndarray, xq_lo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`quintic_hermite` as a float and what it loses to rounding (hi + lo): the value
     is y[i] plus small terms (h0 = 1 - h5), summed exactly onto y[i] (two-sum)."""
-    i, h, _, h1, h2, h3, h4, h5 = _hermite_basis(x, xq)
+    i, h, _, h1, h2, h3, h4, h5 = _hermite_basis(x, xq, xq_lo)
     a = y[i]
     d = (h5 * (y[i + 1] - y[i]) + h1 * h * dy[i] + h2 * h * h * d2y[i]
          + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1])

@@ -421,8 +421,11 @@ class _AxesTable:
             qj, _ = axes_jet(kin, self.path.position(s), self.path.orientation(s), c_start=c0)
         self.piece = (i0, i1, s, qj[:3].copy())
 
-    def __call__(self, s, s_lo=None):
-        from .feed import quintic_hermite
+    def __call__(self, s, s_lo=None, split: bool = False):
+        """q at s (+ s_lo); with ``split``, as hi + lo, what the float loses to rounding apart
+        (a C axis wound through tens of turns holds hundreds of radians, whose last digit's
+        third difference at the servo period is a jerk of a percent of its limit)."""
+        from .feed import quintic_hermite, quintic_hermite_split
 
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.path.length_mm)
         n = self.s_all.size
@@ -435,6 +438,10 @@ class _AxesTable:
             self._build(start, min(n - 1, max(i1, start + self.PIECE_ROWS)))
             pc = self.piece
         _, _, st, qj = pc
+        if split:
+            parts = [quintic_hermite_split(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s, s_lo)
+                     for k in range(qj.shape[-1])]
+            return np.column_stack([p[0] for p in parts]), np.column_stack([p[1] for p in parts])
         return np.column_stack([quintic_hermite(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s, s_lo)
                                 for k in range(qj.shape[-1])])
 
@@ -530,9 +537,10 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         b = min(n, a + chunk)
         pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
         s_c, s_lo = s_at(a - pad_lo, b + pad_hi)
-        q_ext = q_of_s(s_c, s_lo)
+        q_ext, q_ext_lo = q_of_s(s_c, s_lo, split=True)
         q_act = loops.step(q_ext, pad_lo, pad_hi)
         q_cmd, s_c = q_ext[pad_lo: q_ext.shape[0] - pad_hi], s_c[pad_lo: s_c.size - pad_hi]
+        q_cmd_lo = q_ext_lo[pad_lo: q_ext_lo.shape[0] - pad_hi]
         if keep_samples:
             kept_cmd.append(q_cmd)
             kept_act.append(q_act)
@@ -582,13 +590,15 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         # drive ratios of the motion's commands: backward differences at the servo period
         mb = min(b, m) - a
         if mb > 0:
-            qm = q_cmd[:mb] if carry is None else np.vstack([carry, q_cmd[:mb]])
-            off = 0 if carry is None else carry.shape[0]
+            qm = q_cmd[:mb] if carry is None else np.vstack([carry[0], q_cmd[:mb]])
+            qm_lo = q_cmd_lo[:mb] if carry is None else np.vstack([carry[1], q_cmd_lo[:mb]])
+            off = 0 if carry is None else carry[0].shape[0]
             worst = np.zeros(mb)
             for order, (kind, _) in enumerate(_KINDS, start=1):
                 r = np.zeros((mb, qm.shape[1]))
                 if qm.shape[0] > order:
-                    d = np.abs(np.diff(qm, order, axis=0)) / dt ** order / lim[kind]
+                    # (differences of the hi parts are exact; the lo parts carry the rounding)
+                    d = np.abs(np.diff(qm, order, axis=0) + np.diff(qm_lo, order, axis=0)) / dt ** order / lim[kind]
                     # row i of d is the difference ending at sample i + order of qm
                     first = max(off - order, 0)
                     rows = d[first:]
@@ -599,7 +609,7 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
                 worst = np.maximum(worst, per)
             parts["drive"].append(pool_max(worst, B))
             parts["drive_s"].append(s_c[:mb][::B])
-            carry = qm[-3:]
+            carry = (qm[-3:], qm_lo[-3:])
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     return Simulation(cat["t"], cat["s_cmd"], cat["s_ref"], cat["pos"], cat["ori"], cat["over"], drive_axis,
                       np.vstack(kept_cmd) if keep_samples else None,
