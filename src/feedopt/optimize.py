@@ -13,7 +13,7 @@ import numpy as np
 from scipy import optimize, sparse
 
 from .constraints import (Constraint, ContourError, GridGeometry, Ratios, build_constraints, evaluate,
-                          grid_geometry)
+                          grid_geometry, kinematic)
 from .errors import FeedoptError
 from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots, span_points
 from .machine import Machine
@@ -62,6 +62,8 @@ SPAN_TIME_S, MIN_SPLIT_MM, MAX_SPLIT = 5e-3, 0.01, 16
 #: the second solve runs when the first leaves more than this share of its time with no
 #: predicted ratio within FREE_MARGIN of its limit (the verifier's free time, on the grid)
 SPLIT_FREE_SHARE, FREE_MARGIN = 0.10, 0.10
+#: grid points whose ratios (with their partials) are evaluated at once along a whole segment
+POINT_CHUNK = 32768
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -146,8 +148,38 @@ class Problem:
         h, h1, h2 = self.jet(coef)
         return evaluate(self.constraints, self.geom, np.maximum(h, 0.0), h1, h2)
 
+    def ratio_values(self, coef) -> dict:
+        """Every ratio's |value| on the grid, name -> (n,), evaluated POINT_CHUNK grid points at
+        a time (the partials of every ratio of a long segment's grid at once would take
+        gigabytes); the response model runs along the whole segment once."""
+        h, h1, h2 = self.jet(coef)
+        h = np.maximum(h, 0.0)
+        n = h.size
+        nl = self.nonlocal_constraints
+        local = [c for c in self.constraints if not getattr(c, "nonlocal_", False)]
+        if nl:
+            e, x_last = nl[0].segment_errors(self.geom, h, h1, h2)
+            tail = nl[0].response.tail(x_last, self.geom.q[-1] - self.geom.q[0])
+        out: dict = {}
+        for a in range(0, n, POINT_CHUNK):
+            idx = np.arange(a, min(n, a + POINT_CHUNK))
+            g = self.geom.subset(idx)
+            kin = kinematic(g, h[idx], h1[idx], h2[idx])
+            rs = [c.ratios(g, kin) for c in local]
+            if nl:
+                last = idx[-1] == n - 1
+                rs += [c.map_errors(g, e[idx], tail=tail if last else None) for c in nl]
+            for r in rs:
+                for m, name in enumerate(r.names):
+                    out.setdefault(name, []).append(np.abs(r.value[:, m]))
+        return {k: np.concatenate(v) for k, v in out.items()}
+
+    def pointwise_worst(self, coef) -> np.ndarray:
+        """The largest |ratio| at every grid point."""
+        return np.max(np.column_stack(list(self.ratio_values(coef).values())), axis=1)
+
     def max_ratio(self, coef) -> float:
-        return max(float(np.abs(r.value).max()) if r.value.size else 0.0 for r in self.ratios(coef))
+        return float(self.pointwise_worst(coef).max())
 
     def time(self, coef) -> tuple[float, np.ndarray]:
         """Cycle time by Gauss quadrature inside every knot span, and its gradient."""
@@ -448,8 +480,7 @@ def initial_feed(prob: Problem, rounds: int = 16) -> np.ndarray:
 
 
 def _pointwise_worst(prob: Problem, coef: np.ndarray) -> np.ndarray:
-    rs = prob.ratios(coef)
-    return np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+    return prob.pointwise_worst(coef)
 
 
 # -- sequential linear programming -------------------------------------------------------------

@@ -93,7 +93,7 @@ class Schedule:
 
             rs = evaluate(prob.constraints, prob.geom, h, h1, h2)
         else:
-            rs = prob.ratios(self.feed.coef)
+            return prob.ratio_values(self.feed.coef)
         out = {}
         for r in rs:
             for m, name in enumerate(r.names):
@@ -145,7 +145,7 @@ def schedule_segment(segment, machine: Machine, programmed_feed_mm_min: np.ndarr
     if r > 1.0 + 1e-9 or f_inner.size and f_inner.min() <= 1e-6 * machine.tangential.vmax:
         k = int(np.argmin(f_inner)) + 1
         s_bad = float(prob.geom.s[k])
-        preds = {n: v for rr in prob.ratios(feed.coef) for n, v in zip(rr.names, np.abs(rr.value).T)}
+        preds = prob.ratio_values(feed.coef)
         name = max(preds, key=lambda n: preds[n][k])
         where = f" near line {line_of(s_bad)}" if line_of else ""
         raise FeedoptError(f"no feasible feed{where} (s = {s_bad:.3f} mm): {name} cannot be met "
