@@ -366,3 +366,31 @@ def test_a_lag_along_a_bending_path_is_off_it_by_half_the_lag_squared_times_the_
     exact = np.array([np.arccos(np.clip((Of @ a).max(), -1.0, 1.0)) for a in Oa])
     assert 0.5 * ell_o ** 2 / np.tan(rho) == pytest.approx(exact.mean(), rel=0.02)
     np.testing.assert_allclose(eps_o, exact, rtol=0.02)
+
+
+def test_grid_geometry_in_pieces_is_the_geometry_at_once(tmp_path, monkeypatch):
+    """The grid geometry is built in pieces of GEOM_CHUNK points (bounded memory on long
+    paths); on a helix whose C axis turns twice, pieces of 97 points give the same arrays as
+    one piece, C included (each piece continues the last one's C)."""
+    from dataclasses import fields
+
+    from feedopt import constraints as cons
+
+    t = np.linspace(0.0, 4 * np.pi, 301)
+    P = np.c_[30 * np.cos(t), 30 * np.sin(t), 0.5 * t]
+    tilt = np.radians(20.0)
+    O = np.c_[np.sin(tilt) * np.cos(t), np.sin(tilt) * np.sin(t), np.full_like(t, np.cos(tilt))]
+    src = tmp_path / "helix.csv"
+    src.write_text("x,y,z,i,j,k\n" + "".join(",".join(f"{v:.9f}" for v in np.r_[p, o]) + "\n"
+                                             for p, o in zip(P, O)))
+    res = compute(src, AC, RunOptions(verify=False))
+    sc = res.schedules[0]
+    g = sc.problem.geom
+    whole = cons.grid_geometry(sc.segment.path, res.machine, g.s, g.feed_cap_mm_s, c_start=sc.segment.c_start)
+    assert np.ptp(whole.q[:, -1]) > 3 * np.pi   # C turns twice
+    monkeypatch.setattr(cons, "GEOM_CHUNK", 97)
+    parts = cons.grid_geometry(sc.segment.path, res.machine, g.s, g.feed_cap_mm_s, c_start=sc.segment.c_start)
+    for f in fields(whole):
+        a, b = getattr(whole, f.name), getattr(parts, f.name)
+        for x, y in (zip(a, b) if isinstance(a, tuple) else [(a, b)]):
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-12, err_msg=f.name)

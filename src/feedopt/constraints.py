@@ -15,11 +15,11 @@ and the predicted tracking error per axis is :math:`e = K_1 \dot q + K_2 \ddot q
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .kinematics import axes_jet
+from .kinematics import BranchPlan, axes_jet
 from .machine import Machine
 from .path import PathSpline
 
@@ -93,13 +93,22 @@ class GridGeometry:
 
 def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm_s: np.ndarray,
                   c_start: float | None = None) -> GridGeometry:
-    """Sample the path, its machine axes and their derivatives at the grid points s."""
-    Pj = path.position(s)
-    Oj = path.orientation(s)
-    qj, _ = axes_jet(machine.kinematics, Pj, Oj, c_start=c_start)
-    JP, JO = machine.kinematics.jacobian(qj[0])
-    k = qj.shape[-1]
-    JP, JO = JP[:, :, :k], JO[:, :, :k]
+    """Sample the path, its machine axes and their derivatives at the grid points s (in
+    pieces of GEOM_CHUNK points: the kinematic chain's temporaries are several times the
+    geometry's own memory)."""
+    pieces, c0 = [], c_start
+    for a in range(0, s.size, GEOM_CHUNK):
+        pc = _point_geometry(path, machine, s[a:a + GEOM_CHUNK], c0)
+        pieces.append(pc)
+        if not (isinstance(c_start, BranchPlan) and c_start.events):
+            # the next piece's C continues this one's (as the simulation's axes table does)
+            c0 = float(pc[2][0][-1, -1])
+            if isinstance(c_start, BranchPlan):
+                c0 = replace(c_start, c0=c0)
+    Pj, Oj, qj, JP, JO = (pieces[0][i] if len(pieces) == 1 else
+                          np.concatenate([p[i] for p in pieces], axis=1 if i in (0, 1, 2) else 0)
+                          for i in range(5))
+    del pieces
     O1 = Oj[1]
     n1 = np.linalg.norm(O1, axis=1, keepdims=True)
     turn = np.where(n1 > 1e-12, O1 / np.where(n1 > 0, n1, 1.0), 0.0)
@@ -124,10 +133,11 @@ def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm
     k_o = k_o - np.einsum("ni,ni->n", k_o, Oj[0])[:, None] * Oj[0]
     k_o = np.where(np.isfinite(k_o), k_o, 0.0)
     sigma = np.concatenate([[0.0], np.cumsum(0.5 * (n1[1:, 0] + n1[:-1, 0]) * np.diff(s))])
-    return GridGeometry(s, qj[0], qj[1], qj[2], qj[3], JP, JO, Pj[1], turn,
+    P1, P2 = Pj[0], Pj[1]
+    return GridGeometry(s, qj[0], qj[1], qj[2], qj[3], JP, JO, P1, turn,
                         np.broadcast_to(np.asarray(feed_cap_mm_s, dtype=float), s.shape).copy(),
                         np.ones(s.shape), np.ones(s.shape), np.ones(s.shape), cusp_u, cusp_off,
-                        (s, Pj[2]), (sigma, k_o), sigma, _turn_reach(s, Pj[2], Pj[1]), _turn_reach(sigma, k_o, turn))
+                        (s, P2), (sigma, k_o), sigma, _turn_reach(s, P2, P1), _turn_reach(sigma, k_o, turn))
 
 
 #: the turn of the path's tangent [rad] within which a lag's bend is integrated (a chord of
@@ -148,6 +158,20 @@ def _turn_reach(x: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:
     theta = theta + 1e-12 * np.arange(theta.size)
     return np.column_stack([np.interp(theta - BEND_REACH_RAD, theta, x),
                             np.interp(theta + BEND_REACH_RAD, theta, x)])
+
+
+#: grid points whose kinematic chain is evaluated at once
+GEOM_CHUNK = 32768
+
+
+def _point_geometry(path: PathSpline, machine: Machine, s: np.ndarray, c_start):
+    """Path jets (P', P''; O, O', O''), axis jets and Jacobians at the points s."""
+    Pj = path.position(s)
+    Oj = path.orientation(s)
+    qj, _ = axes_jet(machine.kinematics, Pj, Oj, c_start=c_start)
+    JP, JO = machine.kinematics.jacobian(qj[0])
+    k = qj.shape[-1]
+    return np.asarray(Pj)[1:3], np.asarray(Oj)[:3], np.asarray(qj)[:4], JP[:, :, :k], JO[:, :, :k]
 
 
 #: nodes of the composite Simpson rule (4 pieces) that integrates the bend over a lag
