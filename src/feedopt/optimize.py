@@ -41,7 +41,7 @@ ROW_THRESHOLD = 0.5
 #: further from its limit cannot reach it in one step (and a step that breaks one anyway
 #: gets that point's row and is solved again)
 NONLOCAL_THRESHOLD, NONLOCAL_STRIDE = 0.5, 3
-RHO_MAX = 0.5
+RHO_START, RHO_MAX = 0.3, 0.5
 RHO_GROW = 1.5
 #: HiGHS meets a row to about 1e-7; an iterate resting on a limit then breaks it by that much
 POLISH_TOL = 1e-6
@@ -703,7 +703,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
     """SLP on one window; every accepted iterate is feasible on the window's grid points."""
     lo, hi = win.lo, win.hi
     T, grad = win.time(coef)
-    rho = 0.3
+    rho = RHO_START
     scale = max(float(coef[lo:hi].max()), 1e-9)
     small = 0
     # grid points whose rows the LP needs although they are not peaks: those a step broke
@@ -729,12 +729,14 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         res = optimize.linprog(grad, A_ub=A, b_ub=None if b is None else np.maximum(b - margin, 0.0),
                                bounds=bounds, method="highs")
         if res.status != 0:
+            stats["lp_failed"] = stats.get("lp_failed", 0) + 1
             rho *= 0.5
             if rho < 1e-3:
                 break
             continue
         predicted = -float(grad @ res.x)
         if predicted <= 0.1 * tol * T:
+            stats["lp_converged"] = stats.get("lp_converged", 0) + 1
             # The linear model finds no descent in the trust region, and d = 0 stays feasible
             # in any smaller one: a smaller region cannot find one either.
             break
@@ -747,6 +749,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         if broken.any():
             # the LP did not see these points' rows: add them and solve again (where it saw
             # them, its linearisation is what failed, and a shorter step is the remedy)
+            stats["lp_unseen"] = stats.get("lp_unseen", 0) + 1
             forced |= broken
             continue
         worst = float(pointwise.max())
@@ -763,6 +766,9 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             trial[lo:hi] = np.maximum(c + step * res.x, 0.0)
             trial, pointwise = _polished(win, trial)
             worst = float(pointwise.max())
+        stats["lp_accepted" if accepted else "lp_rejected"] = stats.get("lp_accepted" if accepted else "lp_rejected", 0) + 1
+        if step < 1.0:
+            stats["lp_halved"] = stats.get("lp_halved", 0) + 1
         if accepted:
             gain = (T - T_new) / max(T, 1e-300)
             coef, T, grad, rs = trial, T_new, grad_new, None

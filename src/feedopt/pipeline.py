@@ -384,6 +384,9 @@ def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.nda
         sc = schedule_segment(sg, machine, prog, optimized=opts.schedule == "optimized",
                               spacing_mm=opts.knot_spacing_mm, use_programmed=not opts.ignore_programmed_feed,
                               line_of=line_of)
+    if getattr(sc, "problem", None) is not None:
+        # (the verification and the block reports both read them: made where the schedule is)
+        sc.predictions()
     t1 = time.perf_counter()
     if not simulate:
         return sc, None, (t1 - t0, 0.0)

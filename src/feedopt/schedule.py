@@ -34,6 +34,7 @@ class Schedule:
         self.feed = feed
         self.sampled = None
         self.__dict__.pop("_cache", None)
+        self.__dict__.pop("_predicted", None)
 
     def release_law(self) -> None:
         """Forget an optimised feed's sampled time law (every servo sample: the largest array
@@ -81,7 +82,16 @@ class Schedule:
         return self._cache
 
     def predictions(self) -> dict:
-        """Ratios on the grid for the final feed: name -> (n,) |value/limit|, plus contour errors."""
+        """Ratios on the grid for the final feed: name -> (n,) |value/limit|, plus contour errors.
+
+        Kept until the feed changes (:meth:`set_feed`): the guarantee loop, the fidelity figures
+        and the block reports all ask, and on a long segment each evaluation runs the response
+        model along it. (Whoever changes the problem's limit scales sets a feed after.)"""
+        if "_predicted" not in self.__dict__:
+            self._predicted = self._predictions()
+        return self._predicted
+
+    def _predictions(self) -> dict:
         prob = self.problem
         if self.feed is None:
             # A constant schedule is evaluated on the same grid through its sampled feed, with

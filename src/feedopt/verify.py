@@ -227,6 +227,7 @@ def _restore_snapshot(scheds: list, snap: list) -> None:
         coef, sp, so, sd = saved
         g = sc.problem.geom
         g.scale_position[:], g.scale_orientation[:], g.scale_drive[:] = sp, so, sd
+        sc.__dict__.pop("_predicted", None)  # (made with the scales just replaced)
         if coef is not None:
             sc.set_feed(FeedSpline(sc.problem.knots, coef, sc.feed.length_mm))
 
