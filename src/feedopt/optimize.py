@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, sparse
 
-from .constraints import (Constraint, ContourError, GridGeometry, Ratios, build_constraints, evaluate,
-                          grid_geometry, kinematic)
+from .constraints import (STATE_CHUNK, Constraint, ContourError, GridGeometry, Ratios, build_constraints,
+                          evaluate, grid_geometry, kinematic)
 from .errors import FeedoptError
 from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots, span_points
 from .machine import Machine
@@ -112,18 +112,21 @@ class Problem:
         or from a state ``known = (g, x)`` at an earlier grid point g (the feed before g0 must
         be the one that state was found with): a window's entry costs the stretch since the
         last window's entry, not the whole path before it."""
-        from .constraints import kinematic
-
         g, x0 = known if known is not None and known[0] <= g0 else (0, None)
         c = self.nonlocal_constraints[0]
         if g == g0:
             return x0 if x0 is not None else np.zeros(c.response.sys.p.size, dtype=c.response.sys.p.dtype)
-        idx = np.arange(g, g0 + 1)
-        h, h1, h2 = self._rows_jet(coef, idx)
-        h = np.maximum(h, 0.0)
-        geom = self.geom.subset(idx)
-        x, _ = c.response.states(geom.s, h, h1, kinematic(geom, h, h1, h2), x0, g == 0, False)
-        return x[-1]
+        # in pieces of STATE_CHUNK points (the first window of a partial sweep starts from
+        # rest at the segment's start: its modal states at once would take gigabytes)
+        while g < g0:
+            b = min(g0, g + STATE_CHUNK)
+            idx = np.arange(g, b + 1)
+            h, h1, h2 = self._rows_jet(coef, idx)
+            h = np.maximum(h, 0.0)
+            geom = self.geom.subset(idx)
+            x, _ = c.response.states(geom.s, h, h1, kinematic(geom, h, h1, h2), x0, g == 0, False)
+            x0, g = x[-1], b
+        return x0
 
     def index_after(self, coef, g1: int, span_s: float) -> int:
         """The first grid point more than ``span_s`` seconds after grid point g1 along the
