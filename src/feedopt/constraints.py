@@ -64,9 +64,9 @@ class GridGeometry:
     cusp_u: np.ndarray | None = None
     cusp_off: np.ndarray | None = None
     #: how the tooltip path and the tool-axis path bend, on the whole grid (a subset keeps the
-    #: whole): (x, k), x (N,) their arc lengths (s, mm; the tool axis's own, rad) and k (N, 3)
+    #: whole): (x, k, dk/dx), x (N,) their arc lengths (s, mm; the tool axis's own, rad), k (N, 3)
     #: their curvature vectors (P'', mm^-1; dt/dsigma tangent to the unit sphere, rad^-1, zero
-    #: where the axis is still); and each point's x (n,)
+    #: where the axis is still) and its slope on each interval (N - 1, 3); and each point's x (n,)
     bend_position: tuple | None = None
     bend_orientation: tuple | None = None
     arc_orientation: np.ndarray | None = None
@@ -137,7 +137,13 @@ def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm
     return GridGeometry(s, qj[0], qj[1], qj[2], qj[3], JP, JO, P1, turn,
                         np.broadcast_to(np.asarray(feed_cap_mm_s, dtype=float), s.shape).copy(),
                         np.ones(s.shape), np.ones(s.shape), np.ones(s.shape), cusp_u, cusp_off,
-                        (s, P2), (sigma, k_o), sigma, _turn_reach(s, P2, P1), _turn_reach(sigma, k_o, turn))
+                        _bend(s, P2), _bend(sigma, k_o), sigma, _turn_reach(s, P2, P1), _turn_reach(sigma, k_o, turn))
+
+
+def _bend(x: np.ndarray, k: np.ndarray) -> tuple:
+    """(x, k, dk/dx per interval) of a path's curvature vectors k (n, 3) at its arc lengths x."""
+    dx = np.diff(x)
+    return x, k, np.diff(k, axis=0) / np.where(dx > 0, dx, np.inf)[:, None]
 
 
 #: the turn of the path's tangent [rad] within which a lag's bend is integrated (a chord of
@@ -189,21 +195,22 @@ def bend_offset(bend: tuple, x0: np.ndarray, lag: np.ndarray, reach: np.ndarray 
     is integrated, not taken at x0: composite Simpson on 4 pieces of the curvature
     interpolated on the whole grid. x1 stays on the path, and within ``reach`` (n, 2).
     """
-    x_all, k_all = bend
+    x_all, k_all, slope_all = bend
     lo, hi = (x_all[0], x_all[-1]) if reach is None else (reach[:, 0], reach[:, 1])
     x1 = np.clip(x0 - lag, lo, hi)
     h = x1 - x0
-    t = x0[:, None] + h[:, None] * _BEND_T
+    # (the last node, t = 1, has weight 0 in D and in dD)
+    t = x0[:, None] + h[:, None] * _BEND_T[:-1]
     # k linear between the grid points (np.interp's), and its slope there
     i = np.clip(np.searchsorted(x_all, t, side="right") - 1, 0, x_all.size - 2)
-    dx = x_all[i + 1] - x_all[i]
-    slope = (k_all[i + 1] - k_all[i]) / np.where(dx > 0, dx, np.inf)[..., None]
-    k = k_all[i] + slope * (t - x_all[i])[..., None]                       # (n, 5, 3)
-    c = _BEND_W * (1.0 - _BEND_T)
-    D = np.einsum("np,npc->nc", (h * h)[:, None] * c, k)
+    slope = slope_all[i]
+    k = k_all[i] + slope * (t - x_all[i])[..., None]                       # (n, 4, 3)
+    c = (_BEND_W * (1.0 - _BEND_T))[:-1]
+    hh = h * h
+    D = np.einsum("np,npc->nc", hh[:, None] * c, k)
     # the derivative of this D in x1 (= in h): its weights and its nodes move with h
-    dD = np.einsum("np,npc->nc", (2.0 * h)[:, None] * c, k) \
-        + np.einsum("np,npc->nc", (h * h)[:, None] * (c * _BEND_T), slope)
+    dD = (2.0 / np.where(h != 0, h, 1.0))[:, None] * D \
+        + np.einsum("np,npc->nc", hh[:, None] * (c * _BEND_T[:-1]), slope)
     dD[x1 != x0 - lag] = 0.0  # (held at the path's ends)
     return D, dD
 
