@@ -170,7 +170,8 @@ def test_trajectory_finite_differences_match_reported_ratios(tmp_path, sample, m
 
 def _dense_worst(prob, coef, per_interval=10):
     """Largest ratio on a grid ten times finer than the problem's (evaluated afresh)."""
-    from feedopt.constraints import evaluate, grid_geometry
+    from feedopt.constraints import evaluate
+    from feedopt.geometry import grid_geometry
     from feedopt.feed import basis_matrices
 
     s0 = prob.geom.s

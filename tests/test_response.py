@@ -292,7 +292,8 @@ def test_a_grid_point_at_a_cusp_takes_the_direction_the_axis_arrived_in(tmp_path
     what is left there (here a slow tilt drift, sideways), so its own O' direction would
     count pure lag along the turn as contour error. A lag along the turn is no contour error
     at the cusp's grid point (before: the full lag there)."""
-    from feedopt.constraints import ResponseContour, grid_geometry
+    from feedopt.constraints import ResponseContour
+    from feedopt.geometry import grid_geometry
 
     s = np.linspace(0, 40, 81)
     tilt, az = np.radians(20.0) + 2e-5 * s, 0.6 * np.sin(2 * np.pi * s / 40)
@@ -328,7 +329,8 @@ def test_a_lag_along_a_bending_path_is_off_it_by_half_the_lag_squared_times_the_
     at all. The model's contour errors of a pure lag, against the exact distances: to the
     circle of radius 5 mm (tooltip), and the angle to a small circle of 3 deg (tool axis,
     geodesic curvature cot 3 deg = 19 /rad) found by a dense search."""
-    from feedopt.constraints import ResponseContour, grid_geometry
+    from feedopt.constraints import ResponseContour
+    from feedopt.geometry import grid_geometry
 
     R, rho = 5.0, np.radians(3.0)
     s = np.linspace(0.0, 20.0, 201)
@@ -374,7 +376,7 @@ def test_grid_geometry_in_pieces_is_the_geometry_at_once(tmp_path, monkeypatch):
     one piece, C included (each piece continues the last one's C)."""
     from dataclasses import fields
 
-    from feedopt import constraints as cons
+    from feedopt import geometry as cons
 
     t = np.linspace(0.0, 4 * np.pi, 301)
     P = np.c_[30 * np.cos(t), 30 * np.sin(t), 0.5 * t]

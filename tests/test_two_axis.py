@@ -11,7 +11,8 @@ from scipy import signal
 
 from feedopt import servo
 from feedopt.cli import main
-from feedopt.constraints import TwoAxisContourError, evaluate, grid_geometry
+from feedopt.constraints import TwoAxisContourError, evaluate
+from feedopt.geometry import grid_geometry
 from feedopt.errors import FeedoptError, InputError
 from feedopt.feed import constant_feed_law
 from feedopt.machine import load_machine, parse_machine, with_contour_model

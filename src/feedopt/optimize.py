@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, sparse
 
-from .constraints import (STATE_CHUNK, Constraint, ContourError, GridGeometry, Ratios, build_constraints,
-                          evaluate, grid_geometry, kinematic)
+from .constraints import STATE_CHUNK, Constraint, ContourError, Ratios, build_constraints, evaluate, kinematic
 from .errors import FeedoptError
 from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots, span_points
+from .geometry import GridGeometry, grid_geometry
 from .machine import Machine
 from .path import PathSpline, graded
 
