@@ -92,6 +92,7 @@ def test_graded_knots_fine_at_a_sharp_bend_and_the_ends_coarse_between():
     # (clipped to MIN_SPACING_MM), the tangential ramp (50 * 2500 / 50000 = 2.5 mm) for 1 mm
     # spans elsewhere; the fine spans reach one ramp to each side of the bend, the ends (ramps
     # from rest) are fine too, and no span is more than KNOT_GROWTH times its neighbour
+    from feedopt import knots as kn
     from feedopt import optimize as opt
 
     R = 0.3
@@ -101,24 +102,24 @@ def test_graded_knots_fine_at_a_sharp_bend_and_the_ends_coarse_between():
                    np.c_[np.full(21, R), R + np.linspace(0.0, 100.0, 21)]])
     path = fit_path(np.c_[P, np.zeros(len(P))])
     m = xyz_machine()
-    knots = opt.default_knots(path, m)
+    knots = kn.default_knots(path, m)
     inner = np.unique(knots)
     span, mid = np.diff(inner), 0.5 * (inner[1:] + inner[:-1])
     bend = (100.0, 100.0 + np.pi * R / 2)
     near = (mid > bend[0] - 2.5) & (mid < bend[1] + 2.5)
-    assert span[near].max() <= opt.MIN_SPACING_MM * 1.02
+    assert span[near].max() <= kn.MIN_SPACING_MM * 1.02
     far = (np.abs(mid - 50.0) < 10.0) | (np.abs(mid - (path.length_mm - 50.0)) < 10.0)
     assert span[far] == pytest.approx(1.0, rel=0.02)
     # (a span grows within itself too: 10% per mm)
-    assert span[0] <= opt.MIN_SPACING_MM * 1.1 and span[-1] <= opt.MIN_SPACING_MM * 1.1
+    assert span[0] <= kn.MIN_SPACING_MM * 1.1 and span[-1] <= kn.MIN_SPACING_MM * 1.1
     ratio = span[1:] / span[:-1]
-    assert np.maximum(ratio, 1 / ratio).max() <= opt.KNOT_GROWTH * 1.03
-    assert opt.default_spacing(path, m) == pytest.approx(opt.MIN_SPACING_MM)
+    assert np.maximum(ratio, 1 / ratio).max() <= kn.KNOT_GROWTH * 1.03
+    assert kn.default_spacing(path, m) == pytest.approx(kn.MIN_SPACING_MM)
     # a step of the programmed feed is a feature too; a given spacing stays uniform
     cap = feed_cap_function(np.array([0.0, 50.0, path.length_mm]), np.array([3000.0, 600.0]))
-    inner_cap = np.unique(opt.default_knots(path, m, feed_cap_mm_s=cap))
+    inner_cap = np.unique(kn.default_knots(path, m, feed_cap_mm_s=cap))
     at_step = np.diff(inner_cap)[np.abs(0.5 * (inner_cap[1:] + inner_cap[:-1]) - 50.0) < 2.5]
-    assert at_step.max() <= opt.MIN_SPACING_MM * 1.02
+    assert at_step.max() <= kn.MIN_SPACING_MM * 1.02
     assert np.ptp(np.diff(np.unique(opt.setup(path, m, spacing_mm=0.8).knots))) < 1e-9
 
 
@@ -263,6 +264,7 @@ def test_knots_split_by_time_keep_the_first_feed_and_shorten_the_cycle(tmp_path,
     free time, within every limit."""
     from scipy.sparse.linalg import spsolve
 
+    from feedopt import knots as kn
     from feedopt import optimize as opt
     from feedopt.feed import basis_matrices
     from feedopt.pipeline import compute
@@ -279,7 +281,7 @@ def test_knots_split_by_time_keep_the_first_feed_and_shorten_the_cycle(tmp_path,
     knots = opt.split_knots(prob, coef)
     old, new = np.unique(prob.knots), np.unique(knots)
     assert np.isin(old, new).all() and new.size > old.size
-    assert np.diff(new).min() >= opt.MIN_SPLIT_MM * (1 - 1e-9)
+    assert np.diff(new).min() >= kn.MIN_SPLIT_MM * (1 - 1e-9)
     s = np.linspace(0.0, prob.path.length_mm, 2000)
     grid = np.unique(np.r_[s, prob.geom.s])
     B = basis_matrices(knots, grid)[0]
