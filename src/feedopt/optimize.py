@@ -894,6 +894,9 @@ def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[
     start = spsolve((B.T @ B).tocsc(), B.T @ h_old)
     start = np.clip(start, 0.0, None)
     start[0] = start[-1] = 0.0
+    # the first feed's time (on the new knots' quadrature: near the ends, where h -> 0, the
+    # old one's differs), which the second solve has to beat
+    T_old = cand.time(start)[0]
     if cand.max_ratio(start) > 1.0:
         # the new grid points see the old feed between the old ones
         start = _taper_down(cand, start)
@@ -906,8 +909,6 @@ def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[
     only = np.zeros(cand.n_coef, dtype=bool)
     for d in range(FEED_DEGREE + 2):
         only[np.clip(first + d, 0, cand.n_coef - 1)] = True
-    # (on the new knots' quadrature: near the ends, where h -> 0, the old one's differs)
-    T_old = cand.time(start)[0]
     lp_before = cand.stats.get("lp", 0)
     new = solve(cand, start, max_iter=max_iter, only=only, sweeps=1)
     cand, new = refine(cand, new)
