@@ -11,7 +11,7 @@ import numpy as np
 from .feed import constant_feed_law
 from .pipeline import RunOptions, compute
 from .simulate import simulate_segment
-from .verify import free_time, limit_ratios, verify_schedules
+from .verify import free_time, limit_ratios, rotary_limit_ratios, verify_schedules
 
 #: a drive ratio up to this passes, as in the guarantee loop (finite differences of sampled
 #: commands)
@@ -51,8 +51,6 @@ def _cap(sc):
 
 def _ratios(sim, law, machine, cap) -> dict:
     if getattr(cap, "rotary", False):
-        from .rotary import rotary_limit_ratios
-
         return rotary_limit_ratios(sim, cap, machine)
     return limit_ratios(sim, law, machine, cap)
 

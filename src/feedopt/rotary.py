@@ -376,11 +376,3 @@ def _rotary_samples(machine, sched: RotarySchedule, tail_s: float | None = None)
     contour = np.linalg.norm(P_act - sched.segment.P, axis=1)
     ori, over = closest_orientation(sched.segment.arc, O_act, split_ends=True)
     return t, th_hold, contour, ori, over, q_hold, q_act
-
-
-def rotary_limit_ratios(sim, sched: RotarySchedule, machine) -> dict:
-    """Per servo sample of the motion, the ratios of the limits that apply to a rotary move."""
-    from .verify import limit_ratios
-
-    out = limit_ratios(sim, sched.law, machine, None)
-    return {k: v for k, v in out.items() if not k.startswith("tangential")}

@@ -87,6 +87,13 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
     return out
 
 
+def rotary_limit_ratios(sim, sched, machine: Machine) -> dict:
+    """Per bin of an orientation-only move's motion (rotary.py), the ratios of the limits that
+    apply to it: those of :func:`limit_ratios` but the tangential ones (its tooltip stands)."""
+    out = limit_ratios(sim, sched.law, machine, None)
+    return {k: v for k, v in out.items() if not k.startswith("tangential")}
+
+
 def free_time(ratios: dict) -> tuple[int, int]:
     """Bins in which no limit is within FREE_MARGIN of binding, and all bins."""
     stack = np.max(np.column_stack(list(ratios.values())), axis=1)
@@ -119,7 +126,7 @@ def simulate_schedule(machine: Machine, sc):
     from dataclasses import replace
 
     if getattr(sc, "rotary", False):
-        from .rotary import rotary_limit_ratios, simulate_rotary
+        from .rotary import simulate_rotary
 
         sim = simulate_rotary(machine, sc)
         return replace(sim, ratios=_largest(rotary_limit_ratios(sim, sc, machine)))
