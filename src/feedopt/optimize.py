@@ -931,7 +931,10 @@ def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
     t0 = time.perf_counter()
     coef = solve(prob, coef0, max_iter=max_iter)
     prob, coef = refine(prob, coef)
-    if spacing_mm is None:
+    if spacing_mm is None and prob.nonlocal_constraints:
+        # (with the servo-response model: under the series and two-axis models the guarantee
+        # loop moves the limits afterwards, so their free time does not say where the feed is
+        # slow, and split knots would multiply the cost of every round)
         prob, coef = resolve_split(prob, coef, max_iter)
     prob.stats["seconds"] = time.perf_counter() - t0
     return FeedSpline(prob.knots, coef, path.length_mm), prob
