@@ -363,7 +363,7 @@ def initial_feed(prob: Problem, rounds: int = 16) -> np.ndarray:
     for _ in range(rounds):
         coef = _min_over_support(prob.knots, s, _graded(s, cap, a_eff, j_eff))
         coef[0] = coef[-1] = 0.0
-        worst = _pointwise_worst(prob, coef)
+        worst = prob.pointwise_worst(coef)
         if worst.max() <= 1.0:
             return coef
         # every ratio grows at least like f^2 away from pure velocity limits: f / sqrt(r)
@@ -373,10 +373,6 @@ def initial_feed(prob: Problem, rounds: int = 16) -> np.ndarray:
         cap = cap * fac
     r = prob.max_ratio(coef)
     return coef * (r ** -1.5 * 0.999 if r > 1.0 else 1.0)
-
-
-def _pointwise_worst(prob: Problem, coef: np.ndarray) -> np.ndarray:
-    return prob.pointwise_worst(coef)
 
 
 # -- sequential linear programming -------------------------------------------------------------
@@ -398,7 +394,7 @@ def restore(prob: Problem, coef: np.ndarray, rounds: int = 6) -> tuple[np.ndarra
     fixes it; a few local rounds, then a global scale as the guarantee.
     """
     for _ in range(rounds):
-        worst = _pointwise_worst(prob, coef)
+        worst = prob.pointwise_worst(coef)
         r = float(worst.max())
         if r <= 1.0:
             return coef, r
@@ -785,7 +781,7 @@ def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple 
     for taper in tapers:
         trial = coef
         for _ in range(rounds):
-            worst = _pointwise_worst(prob, trial)
+            worst = prob.pointwise_worst(trial)
             if worst.max() <= 1.0:
                 return trial
             core = _support_min(prob, np.where(worst > 1.0, worst ** -0.75 * 0.998, 1.0))
@@ -853,7 +849,7 @@ def free_spans(prob: Problem, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     # quad points come span by span, _GL_X.size to a span
     span_t = (prob.quad_w * h ** (-2 / 3)).reshape(-1, _GL_X.size).sum(axis=1)
     s = prob.geom.s
-    worst = _pointwise_worst(prob, coef)
+    worst = prob.pointwise_worst(coef)
     mid = 0.5 * (s[1:] + s[:-1])
     # (midpoint rule: the ends' zero feed would make the trapezoid's time infinite)
     dt = np.diff(s) * np.maximum(basis_matrices(prob.knots, mid)[0] @ coef, 1e-12) ** (-2 / 3)
