@@ -65,3 +65,32 @@ def test_time_law_keeps_what_rounding_loses_on_a_long_path():
     qq = quintic_hermite(np.array([59990.0, 60300.0]), np.array([0.0, 310.0]), np.ones(2), np.zeros(2), hi, lo)
     q_plain = quintic_hermite(np.array([59990.0, 60300.0]), np.array([0.0, 310.0]), np.ones(2), np.zeros(2), hi)
     assert np.abs(np.diff(qq, 3)).max() < 0.2 * np.abs(np.diff(q_plain, 3)).max()
+
+
+def test_node_law_windows_are_the_sampled_law():
+    # the law a simulation reads window by window (any boundaries) is the law sampled whole;
+    # and the sampled law is the time integral of 1/f: t(s) at the samples against quadrature
+    from scipy.integrate import quad
+
+    from feedopt.feed import FEED_DEGREE, FeedSpline, feed_knots, law_nodes
+
+    L = 40.0
+    knots = feed_knots(L, 2.0)
+    n = knots.size - FEED_DEGREE - 1
+    x = np.linspace(0.0, 1.0, n)
+    coef = (30.0 + 20.0 * np.sin(7 * x)) ** 1.5
+    coef[0] = coef[-1] = 0.0
+    feed = FeedSpline(knots, coef, L)
+    nl = law_nodes(feed, 1e-4)
+    law = nl.sampled()
+    assert nl.size == law.t_s.size and law.t_s[-1] == nl.duration_s and law.s_mm[-1] == L
+    rng = np.random.default_rng(3)
+    cuts = np.unique(np.concatenate([[0, nl.size], rng.integers(1, nl.size, 40)]))
+    parts = [nl.window(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+    for k, whole in enumerate((law.t_s, law.s_mm, law.s_lo_mm, law.feed_mm_s)):
+        assert np.array_equal(np.concatenate([p[k] for p in parts]), whole)
+    assert np.array_equal(law.window(17, 4000)[1], law.s_mm[17:4000])
+    inner = rng.integers(100, nl.size - 100, 20)
+    for i in inner:
+        t_ref = quad(lambda s: 1.0 / feed.feed(s), 0.0, law.s_mm[i] + law.s_lo_mm[i], limit=200)[0]
+        assert abs(t_ref - law.t_s[i]) < 1e-7

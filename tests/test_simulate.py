@@ -246,6 +246,24 @@ def test_loops_match_a_state_space_zoh_simulation(case):
     assert np.abs(y - y_ref).max() < (1e-6 if case == "repeated" else 1e-9) * max(scale, 1.0)
 
 
+def test_a_law_read_window_by_window_simulates_as_the_sampled_law():
+    # a long program's law is evaluated a window at a time: the same simulation and the same
+    # ratios per bin as with every sample in memory
+    from feedopt.feed import law_nodes
+    from feedopt.verify import limit_ratios
+
+    m, sc = _blade_schedule()
+    path, nodes = sc.segment.path, law_nodes(sc.feed, m.servo_period_s)
+    law = nodes.sampled()
+    a = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=4096)
+    b = simulate_segment(m, path, nodes, sc.segment.c_start, chunk_samples=4096)
+    for name in ("t_s", "s_cmd", "s_ref", "contour_mm", "orientation_rad", "drive_samples"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    ra = limit_ratios(a, law, m, 1e9)
+    rb = limit_ratios(b, nodes, m, 1e9)
+    assert ra.keys() == rb.keys() and all(np.array_equal(ra[k], rb[k]) for k in ra)
+
+
 def test_errors_measured_per_bin_agree_with_every_sample():
     # the contour and orientation errors are measured at one sample per 0.5 ms bin and at
     # every sample where they peak: the verified maxima are the full-rate simulation's

@@ -31,6 +31,20 @@ class TimeLaw:
         """t(s) by monotone interpolation of the sampled law."""
         return np.interp(s_mm, self.s_mm, self.t_s)
 
+    @property
+    def size(self) -> int:
+        return int(self.t_s.size)
+
+    def times(self, a: int, b: int) -> np.ndarray:
+        """t [s] of samples a..b-1."""
+        return self.t_s[max(int(a), 0):int(b)]
+
+    def window(self, a: int, b: int, feed: bool = True):
+        """(t, s, s_lo, f) of samples a..b-1, as :meth:`NodeLaw.window` gives them."""
+        a, b = max(int(a), 0), int(b)
+        lo = self.s_lo_mm[a:b] if self.s_lo_mm is not None else np.zeros(self.s_mm[a:b].size, np.float32)
+        return self.t_s[a:b], self.s_mm[a:b], lo, self.feed_mm_s[a:b] if feed else None
+
 
 def scurve_ramp(v: float, a: float, j: float) -> tuple[float, float]:
     """Jerk and constant-acceleration phase lengths (t_j, t_a) [s] of a rest-to-v ramp."""
@@ -182,7 +196,14 @@ def basis_matrices(knots: np.ndarray, s_mm: np.ndarray):
 
 
 def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -> TimeLaw:
-    r"""Time law of an optimised feed: :math:`t(s) = \int_0^s h^{-2/3} ds`, sampled at the period.
+    r"""Time law of an optimised feed: :math:`t(s) = \int_0^s h^{-2/3} ds`, sampled at the period
+    (every sample of :func:`law_nodes`, held in memory)."""
+    return law_nodes(feed, period_s, nodes_per_span).sampled()
+
+
+def law_nodes(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -> NodeLaw:
+    r"""Time law of an optimised feed, :math:`t(s) = \int_0^s h^{-2/3} ds`, as Hermite nodes that
+    give its servo samples a window at a time (:class:`NodeLaw`).
 
     t(s) is integrated by Gauss-Legendre on a dense grid, with the substitution
     s = s_end ± Δ u^3 on the first and last intervals, where h -> 0 makes the integrand
@@ -205,32 +226,82 @@ def feed_time_law(feed: FeedSpline, period_s: float, nodes_per_span: int = 16) -
         raise FeedoptError(f"the feed almost stops near s = {nodes[k]:.3f} mm (segment time {total:.3g} s): "
                            "a limit there cannot be met at any useful feed")
     n = int(np.floor(total / period_s))
-    t = np.arange(n + 1) * period_s
-    if total - t[-1] > 1e-12:
-        t = np.append(t, total)
-    # s(t) between the nodes: quintic Hermite through s, ds/dt = f and d2s/dt2 = f f' at the
-    # node times (exact where s ~ t^3 at the ends, smooth to the third derivative elsewhere).
+    size = n + 2 if total - n * period_s > 1e-12 else n + 1
     v, acc, _ = feed.tangential(nodes)
-    s = np.empty_like(t)
-    s_lo = np.empty_like(t)
-    f = np.empty_like(t)
-    # in chunks: the interpolants' temporaries are many times the samples' own memory
-    for a in range(0, t.size, _LAW_CHUNK):
-        b = min(t.size, a + _LAW_CHUNK)
-        s[a:b], s_lo[a:b] = quintic_hermite_split(t_nodes, nodes, v, acc, t[a:b])
-    s[0], s[-1] = 0.0, L
-    s_lo[0] = s_lo[-1] = 0.0
-    mono = np.maximum.accumulate(s)
-    s_lo[mono != s] = 0.0
-    s = mono
-    for a in range(0, t.size, _LAW_CHUNK):
-        b = min(t.size, a + _LAW_CHUNK)
-        f[a:b] = feed.feed(s[a:b])
-    return TimeLaw(t, s, f, total, s_lo.astype(np.float32))  # (a residual: float32 holds it to 1e-19 mm)
+    return NodeLaw(feed, float(period_s), t_nodes, nodes, v, acc, total, size)
+
+
+@dataclass(frozen=True)
+class NodeLaw:
+    """The time law of an optimised feed as its Hermite nodes (t, s, ds/dt, d2s/dt2), evaluated
+    at the servo samples a window at a time: a long program has tens of millions of samples,
+    and a simulation needs only the window it is at.
+
+    The samples are those of :class:`TimeLaw`: uniform at ``period_s`` from 0, with the last
+    at the exact end time ``duration_s``; ``size`` of them.
+    """
+
+    feed: FeedSpline
+    period_s: float
+    t_nodes: np.ndarray
+    s_nodes: np.ndarray
+    v_nodes: np.ndarray
+    a_nodes: np.ndarray
+    duration_s: float
+    size: int
+
+    def times(self, a: int, b: int) -> np.ndarray:
+        """t [s] of samples a..b-1."""
+        t = np.arange(a, b) * self.period_s
+        if b == self.size and b > a and (self.size - 1) * self.period_s > self.duration_s:
+            t[-1] = self.duration_s  # (the last sample, off the period)
+        return t
+
+    def window(self, a: int, b: int, feed: bool = True):
+        """(t, s, s_lo, f) of samples a..b-1 (``feed=False``: f is None).
+
+        s(t) between the nodes is the quintic Hermite through s, ds/dt = f and d2s/dt2 = f f'
+        at the node times (exact where s ~ t^3 at the ends, smooth to the third derivative
+        elsewhere), as hi + lo (``s_lo``: what s loses to rounding, float32 holds it to 1e-19 mm).
+        """
+        a, b = max(int(a), 0), min(int(b), self.size)
+        # s is made monotone (a running maximum, which drops the lo part where it acts) from
+        # _MONO_BACK samples before the window: the Hermite pieces never dip by more than the
+        # rounding of s, and a dip over so many samples would be a wrong law, not round-off
+        a0 = max(a - _MONO_BACK, 0)
+        t = self.times(a0, b)
+        out_s = np.empty(b - a0)
+        out_lo = np.empty(b - a0)
+        # in chunks: the interpolants' temporaries are many times the samples' own memory
+        for c in range(0, t.size, _LAW_CHUNK):
+            d = min(t.size, c + _LAW_CHUNK)
+            out_s[c:d], out_lo[c:d] = quintic_hermite_split(self.t_nodes, self.s_nodes, self.v_nodes,
+                                                            self.a_nodes, t[c:d])
+        if a0 == 0:
+            out_s[0], out_lo[0] = 0.0, 0.0
+        if b == self.size:
+            out_s[-1], out_lo[-1] = self.feed.length_mm, 0.0
+        mono = np.maximum.accumulate(out_s)
+        out_lo[mono != out_s] = 0.0
+        s, s_lo = mono[a - a0:], out_lo[a - a0:].astype(np.float32)
+        f = None
+        if feed:
+            f = np.empty_like(s)
+            for c in range(0, s.size, _LAW_CHUNK):
+                d = min(s.size, c + _LAW_CHUNK)
+                f[c:d] = self.feed.feed(s[c:d])
+        return t[a - a0:], s, s_lo, f
+
+    def sampled(self) -> TimeLaw:
+        """Every sample, held in memory."""
+        t, s, s_lo, f = self.window(0, self.size)
+        return TimeLaw(t, s, f, self.duration_s, s_lo)
 
 
 #: servo samples of a time law evaluated at once
 _LAW_CHUNK = 1 << 18
+#: samples before a window from which its running maximum of s starts (NodeLaw.window)
+_MONO_BACK = 64
 
 
 def _hermite_basis(x: np.ndarray, xq: np.ndarray, xq_lo: np.ndarray | None = None):

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FeedoptError
-from .feed import FeedSpline, TimeLaw, _interval_times, constant_feed_law, feed_time_law
+from .feed import FeedSpline, TimeLaw, _interval_times, constant_feed_law, feed_time_law, law_nodes
 from .machine import Machine
 from .optimize import Problem, optimize_segment, setup
 
@@ -48,6 +48,17 @@ class Schedule:
         if self.sampled is None:
             self.sampled = feed_time_law(self.feed, self.period_s)
         return self.sampled
+
+    @property
+    def servo_law(self):
+        """The time law at the servo period for a pass over its samples: an optimised feed's
+        as Hermite nodes evaluated a window at a time (:class:`feed.NodeLaw`; a long program's
+        samples would take hundreds of megabytes), a constant feed's as sampled."""
+        if self.feed is None:
+            return self.law
+        if self.sampled is not None:
+            return self.sampled
+        return law_nodes(self.feed, self.period_s)
 
     @property
     def duration_s(self) -> float:

@@ -500,31 +500,33 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     kin = machine.kinematics
     B = bin_samples(dt)
     chunk = max(B, (int(chunk_samples) // B) * B)
-    n_law = law.s_mm.size
+    n_law = law.size
     m = max(n_law - 1, 1)  # motion samples: the last sits at the exact end time, off the period
     tail = settling_time_s(machine) if tail_s is None else tail_s
     n = n_law + int(np.ceil(tail / dt))
     L = path.length_mm
     q_of_s = axes_table(machine, path, c_start, AXES_PER_MM)
     extra = table_points(path, c_start, 0.0)
-
-    lo_all = getattr(law, "s_lo_mm", None)
+    t_end, s_end = float(law.times(n_law - 1, n_law)[0]), float(law.window(n_law - 1, n_law, feed=False)[1][0])
 
     def s_at(a, b):
-        out = np.full(b - a, law.s_mm[-1])
+        # samples a..b-1 of the law's s (hi + lo), the last command held after its end
+        out = np.full(b - a, s_end)
         lo = np.zeros(b - a)
         k = min(b, n_law)
         if k > a:
-            out[: k - a] = law.s_mm[a:k]
-            if lo_all is not None:
-                lo[: k - a] = lo_all[a:k]
+            _, out[: k - a], lo[: k - a], _ = law.window(a, k, feed=False)
         return out, lo
 
-    def t_at(idx):
-        return np.where(idx < n_law, law.t_s[np.minimum(idx, n_law - 1)],
-                        law.t_s[-1] + dt * (idx - n_law + 1))
+    def t_at(a, b):
+        # times of samples a, a + B, ... before b (the tail's continue at the period)
+        idx = np.arange(a, b, B)
+        inside = idx < n_law
+        t = t_end + dt * (idx - n_law + 1)
+        t[inside] = law.times(a, min(b, n_law))[::B]
+        return t
 
-    q_first = q_of_s(law.s_mm[:1])
+    q_first = q_of_s(s_at(0, 1)[0])
     loops = _Loops(machine, q_first[0])
     series = any(f is None for f in loops.filters)
     lim = {kind: machine.limit_array(field) for kind, field in _KINDS}
@@ -580,7 +582,7 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         else:
             ori = ori_over = np.zeros(b - a)
         k = pool_argmax(contour, B)
-        parts["t"].append(t_at(np.arange(a, b, B)))
+        parts["t"].append(t_at(a, b))
         parts["s_cmd"].append(s_c[::B])
         parts["s_ref"].append(s_ref[k])
         parts["pos"].append(contour[k])

@@ -39,7 +39,7 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
 
     dt = machine.servo_period_s
     B = sim.bin_samples
-    m = max(law.t_s.size - 1, 1)  # the last sample sits at the exact end time, off the period
+    m = max(law.size - 1, 1)  # the last sample sits at the exact end time, off the period
     nb = -(-m // B)
     out = _Largest() if largest else {}
 
@@ -56,17 +56,15 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
     # in chunks of whole bins (with the three samples before each for the differences): the
     # law holds every servo sample, and a long program has tens of millions of them
     step = max(B, (CHUNK // B) * B)
-    lo_all = getattr(law, "s_lo_mm", None)  # (what s lost to rounding, feed.TimeLaw)
     for a in range(0, m, step):
         b = min(m, a + step)
         pre = min(3, a)
-        s = law.s_mm[a - pre:b]
-        s_lo = lo_all[a - pre:b] if lo_all is not None else None
+        _, s, s_lo, f = law.window(a - pre, b, feed=feed_cap is not None)
         for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)),
                                         start=1):
             r = np.zeros(s.size)
             if s.size > k:
-                d = np.diff(s, k) if s_lo is None else np.diff(s, k) + np.diff(s_lo, k)
+                d = np.diff(s, k) + np.diff(s_lo, k)
                 r[k:] = np.abs(d) / dt ** k / lim
             if a == 0:
                 r[:k] = 0.0
@@ -75,7 +73,7 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
             sc = s[pre:]
             cap = feed_cap(sc) if callable(feed_cap) else np.broadcast_to(feed_cap, sc.shape)
             with np.errstate(divide="ignore", invalid="ignore"):
-                r = np.where(np.isfinite(cap) & (cap > 0), law.feed_mm_s[a:b] / cap, 0.0)
+                r = np.where(np.isfinite(cap) & (cap > 0), f[pre:] / cap, 0.0)
             prog.append(pool_max(r, B))
     for kind, parts in tang.items():
         out[f"tangential.{kind}"] = fit(np.concatenate(parts) if parts else np.zeros(0))
@@ -130,9 +128,10 @@ def simulate_schedule(machine: Machine, sc):
 
         sim = simulate_rotary(machine, sc)
         return replace(sim, ratios=_largest(rotary_limit_ratios(sim, sc, machine)))
-    sim = simulate_segment(machine, sc.segment.path, sc.law, sc.segment.c_start)
+    law = sc.servo_law
+    sim = simulate_segment(machine, sc.segment.path, law, sc.segment.c_start)
     cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
-    return replace(sim, ratios=limit_ratios(sim, sc.law, machine, cap, largest=True))
+    return replace(sim, ratios=limit_ratios(sim, law, machine, cap, largest=True))
 
 
 def _largest(ratios: dict) -> dict:
