@@ -297,3 +297,24 @@ def test_knots_split_by_time_keep_the_first_feed_and_shorten_the_cycle(tmp_path,
     assert second.schedules[1].problem.stats["split_spans"] == new.size - 1
     p2 = second.schedules[1].problem
     assert p2.max_ratio(second.schedules[1].feed.coef) <= 1.0 + 1e-9
+
+
+def test_a_released_problem_is_rebuilt_the_same():
+    # refine and the split re-solve free a problem's grid before building the next one, and
+    # build it again where they keep it: the same grid, limits and time as first set up; and
+    # the whole-grid jet (from the bands the problem keeps) is the spline's own value
+    import feedopt.optimize as O
+    from feedopt.pipeline import RunOptions, compute
+
+    res = compute(ROOT / "samples" / "ac5_blade.csv", ROOT / "configs" / "thesis-5axis-ac.yaml",
+                  RunOptions(verify=False))
+    sc = res.schedules[0]
+    prob, coef = sc.problem, sc.feed.coef
+    s, worst, T = prob.geom.s.copy(), prob.pointwise_worst(coef), prob.time(coef)[0]
+    h = prob.jet(coef)[0]
+    np.testing.assert_allclose(h, sc.feed.spline(s), rtol=1e-12, atol=1e-9 * h.max())
+    prob.release()
+    assert prob.geom is None and prob.band == ()
+    again = O.rebuilt(prob)
+    assert again.stats is prob.stats and np.array_equal(again.geom.s, s)
+    assert np.array_equal(again.pointwise_worst(coef), worst) and again.time(coef)[0] == T

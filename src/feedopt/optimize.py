@@ -56,7 +56,6 @@ class Problem:
     machine: Machine
     knots: np.ndarray
     geom: GridGeometry
-    B: tuple
     constraints: list[Constraint]
     quad_B: sparse.csr_matrix
     quad_w: np.ndarray
@@ -76,7 +75,14 @@ class Problem:
     extra_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def jet(self, coef):
-        return tuple(M @ coef for M in self.B)
+        """h, h', h'' on the whole grid."""
+        return tuple(_band_eval(B, self.band_start, coef) for B in self.band)
+
+    def release(self) -> None:
+        """Free the grid's arrays (a long segment's problem holds hundreds of megabytes) before
+        the next problem of the segment is built; :func:`rebuilt` makes this one again."""
+        self.geom = self.quad_B = self.band_start = self.on_uniform = self.coef_cap = None
+        self.band = self.quad_band = ()
 
     @property
     def nonlocal_constraints(self) -> list:
@@ -205,7 +211,6 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     s = np.unique(np.concatenate([s, fit, 0.5 * (fit[1:] + fit[:-1])]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)
     geom = grid_geometry(path, machine, s, cap, c_start=c_start)
-    B = basis_matrices(knots, s)
     a, b = inner[:-1], inner[1:]
     xq = (0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GL_X).ravel()
     wq = (0.5 * (b - a)[:, None] * _GL_W).ravel()
@@ -218,9 +223,10 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     # Each grid row touches FEED_DEGREE + 1 consecutive control points: keep the three design
     # matrices as dense bands, so linearised constraint rows are assembled with numpy alone.
     start = np.clip(np.searchsorted(knots, s, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
-    band = tuple(_band(M, start) for M in B)
+    # (the sparse matrices only to take the bands from: the bands are all the problem keeps)
+    band = tuple(_band(M, start) for M in basis_matrices(knots, s))
     qstart = np.clip(np.searchsorted(knots, xq, side="right") - 1 - FEED_DEGREE, 0, n - FEED_DEGREE - 1)
-    prob = Problem(path, machine, knots, geom, B, cons, Bq, wq, n, band, start,
+    prob = Problem(path, machine, knots, geom, cons, Bq, wq, n, band, start,
                    on_uniform=np.isin(s, uniform), quad_band=(_band(Bq, qstart), qstart),
                    setup_args=(path, machine, feed_cap_mm_s, knots, c_start, programmed_feed),
                    extra_s=np.zeros(0) if extra_s is None else np.asarray(extra_s, dtype=float))
@@ -231,6 +237,13 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     vcap = np.minimum(cap, machine.tangential.vmax)
     prob.coef_cap = (-_support_min(prob, -vcap)) ** 1.5
     return prob
+
+
+def rebuilt(prob: Problem) -> Problem:
+    """The problem ``prob`` was set up as (after :meth:`Problem.release`), with its stats."""
+    out = setup(*prob.setup_args, prob.extra_s)
+    out.stats = prob.stats
+    return out
 
 
 def _band(M, start: np.ndarray) -> np.ndarray:
@@ -822,8 +835,9 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
         if peaks.size == 0:
             break
         T = prob.time(coef)[0]
-        path, machine, cap, spacing, c_start, programmed = prob.setup_args
-        cand = setup(path, machine, cap, spacing, c_start, programmed, np.concatenate([prob.extra_s, peaks]))
+        # the candidate's grid is built in the place of this one's (made again if kept)
+        prob.release()
+        cand = setup(*prob.setup_args, np.concatenate([prob.extra_s, peaks]))
         cand.stats = stats
         new = np.isin(cand.geom.s, peaks)
         only = _support_min(cand, (~new).astype(float)) == 0.0
@@ -832,6 +846,8 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
             trial, only = _scale_down(cand, coef), None
         if trial is None or cand.time(trial)[0] > (1 + max_loss) * T:
             stats["refine_gave_up"] = True
+            del cand, trial
+            prob = rebuilt(prob)
             break
         stats["refined_points"] = stats.get("refined_points", 0) + int(peaks.size)
         prob, coef = cand, solve(cand, trial, max_iter=max_iter, only=only, sweeps=1)
@@ -880,12 +896,14 @@ def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[
     if knots is None:
         return prob, coef
     path, machine, cap, _, c_start, programmed = prob.setup_args
+    # the split knots' grid is built in the place of the first one's (made again if kept)
+    prob.release()
     cand = setup(path, machine, cap, knots, c_start, programmed, prob.extra_s)
     cand.stats = prob.stats
     # exact: the old spline lies in the new knots' space, and the grid determines it
     from scipy.sparse.linalg import spsolve
 
-    B = cand.B[0]
+    B = basis_matrices(knots, cand.geom.s)[0]
     h_old = basis_matrices(prob.knots, cand.geom.s)[0] @ coef
     start = spsolve((B.T @ B).tocsc(), B.T @ h_old)
     start = np.clip(start, 0.0, None)
@@ -897,7 +915,8 @@ def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[
         # the new grid points see the old feed between the old ones
         start = _taper_down(cand, start)
         if start is None:
-            return prob, coef
+            del cand
+            return rebuilt(prob), coef
     inner = np.unique(knots)
     added = inner[~np.isin(inner, prob.knots)]
     # the control points whose support holds an added knot are re-optimised
@@ -911,7 +930,8 @@ def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[
     cand.stats["split_lp"] = cand.stats.get("lp", 0) - lp_before
     cand.stats["split_spans"] = int(inner.size - 1)
     if cand.time(new)[0] >= T_old:
-        return prob, coef
+        del cand
+        return rebuilt(prob), coef
     return cand, new
 
 

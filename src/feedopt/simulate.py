@@ -530,8 +530,12 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     loops = _Loops(machine, q_first[0])
     series = any(f is None for f in loops.filters)
     lim = {kind: machine.limit_array(field) for kind, field in _KINDS}
-    parts = {k: [] for k in ("t", "s_cmd", "s_ref", "pos", "ori", "over", "ori_over", "drive", "drive_s")}
-    axis_bins = {kind: [] for kind, _ in _KINDS}
+    # the bins' maxima, filled chunk by chunk (a chunk holds whole bins): a long program has
+    # millions of bins, and lists of pieces joined at the end would hold them twice
+    nb, nb_m = -(-n // B), -(-m // B)
+    parts = {k: np.zeros(nb) for k in ("t", "s_cmd", "s_ref", "pos", "ori", "over", "ori_over")}
+    parts.update({k: np.zeros(nb_m) for k in ("drive", "drive_s")})
+    axis_bins = {kind: np.zeros(nb_m) for kind, _ in _KINDS}
     drive_axis = {kind: np.zeros(len(machine.axes)) for kind, _ in _KINDS}
     carry = None  # the last three commands of the previous chunk, for backward differences
     kept_cmd, kept_act = [], []
@@ -582,13 +586,14 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         else:
             ori = ori_over = np.zeros(b - a)
         k = pool_argmax(contour, B)
-        parts["t"].append(t_at(a, b))
-        parts["s_cmd"].append(s_c[::B])
-        parts["s_ref"].append(s_ref[k])
-        parts["pos"].append(contour[k])
-        parts["ori"].append(pool_max(ori, B))
-        parts["over"].append(pool_max(overshoot, B))
-        parts["ori_over"].append(pool_max(ori_over, B))
+        bins = slice(a // B, a // B + k.size)
+        parts["t"][bins] = t_at(a, b)
+        parts["s_cmd"][bins] = s_c[::B]
+        parts["s_ref"][bins] = s_ref[k]
+        parts["pos"][bins] = contour[k]
+        parts["ori"][bins] = pool_max(ori, B)
+        parts["over"][bins] = pool_max(overshoot, B)
+        parts["ori_over"][bins] = pool_max(ori_over, B)
         # drive ratios of the motion's commands: backward differences at the servo period
         mb = min(b, m) - a
         if mb > 0:
@@ -596,6 +601,7 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             qm_lo = q_cmd_lo[:mb] if carry is None else np.vstack([carry[1], q_cmd_lo[:mb]])
             off = 0 if carry is None else carry[0].shape[0]
             worst = np.zeros(mb)
+            bins_m = slice(a // B, a // B + -(-mb // B))
             for order, (kind, _) in enumerate(_KINDS, start=1):
                 r = np.zeros((mb, qm.shape[1]))
                 if qm.shape[0] > order:
@@ -607,17 +613,16 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
                     r[mb - rows.shape[0]:] = rows
                 drive_axis[kind] = np.maximum(drive_axis[kind], r.max(axis=0))
                 per = r.max(axis=1)
-                axis_bins[kind].append(pool_max(per, B))
+                axis_bins[kind][bins_m] = pool_max(per, B)
                 worst = np.maximum(worst, per)
-            parts["drive"].append(pool_max(worst, B))
-            parts["drive_s"].append(s_c[:mb][::B])
+            parts["drive"][bins_m] = pool_max(worst, B)
+            parts["drive_s"][bins_m] = s_c[:mb][::B]
             carry = (qm[-3:], qm_lo[-3:])
-    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    cat = parts
     return Simulation(cat["t"], cat["s_cmd"], cat["s_ref"], cat["pos"], cat["ori"], cat["over"], drive_axis,
                       np.vstack(kept_cmd) if keep_samples else None,
                       np.vstack(kept_act) if keep_samples else None,
-                      cat["drive_s"], cat["drive"], cat["ori_over"],
-                      {k: np.concatenate(v) if v else np.zeros(0) for k, v in axis_bins.items()}, B, n)
+                      cat["drive_s"], cat["drive"], cat["ori_over"], axis_bins, B, n)
 
 
 def pooled(t, s_cmd, s_ref, contour, ori, overshoot, ori_over, q_cmd, q_act, machine: Machine, n_motion: int,

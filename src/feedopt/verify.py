@@ -51,8 +51,10 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
     for kind in ("velocity", "acceleration", "jerk"):
         out[f"axis.{kind}"] = fit(sim.axis_ratio[kind])
     t = machine.tangential
-    tang = {"velocity": [], "acceleration": [], "jerk": []}
-    prog = []
+    # (filled in place, a chunk of whole bins at a time: lists of pieces joined at the end
+    # would hold a long program's bins twice)
+    tang = {"velocity": np.zeros(nb), "acceleration": np.zeros(nb), "jerk": np.zeros(nb)}
+    prog = np.zeros(nb) if feed_cap is not None else None
     # in chunks of whole bins (with the three samples before each for the differences): the
     # law holds every servo sample, and a long program has tens of millions of them
     step = max(B, (CHUNK // B) * B)
@@ -60,6 +62,7 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
         b = min(m, a + step)
         pre = min(3, a)
         _, s, s_lo, f = law.window(a - pre, b, feed=feed_cap is not None)
+        bins = slice(a // B, a // B + -(-(b - a) // B))
         for k, (kind, lim) in enumerate((("velocity", t.vmax), ("acceleration", t.amax), ("jerk", t.jmax)),
                                         start=1):
             r = np.zeros(s.size)
@@ -68,17 +71,17 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
                 r[k:] = np.abs(d) / dt ** k / lim
             if a == 0:
                 r[:k] = 0.0
-            tang[kind].append(pool_max(r[pre:], B))
+            tang[kind][bins] = pool_max(r[pre:], B)
         if feed_cap is not None:
             sc = s[pre:]
             cap = feed_cap(sc) if callable(feed_cap) else np.broadcast_to(feed_cap, sc.shape)
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = np.where(np.isfinite(cap) & (cap > 0), f[pre:] / cap, 0.0)
-            prog.append(pool_max(r, B))
-    for kind, parts in tang.items():
-        out[f"tangential.{kind}"] = fit(np.concatenate(parts) if parts else np.zeros(0))
+            prog[bins] = pool_max(r, B)
+    for kind, v in tang.items():
+        out[f"tangential.{kind}"] = v
     if feed_cap is not None:
-        out["programmed_feed"] = fit(np.concatenate(prog) if prog else np.zeros(0))
+        out["programmed_feed"] = prog
     out["contour_position"] = fit(sim.contour_mm / machine.contour_position_mm)
     if np.isfinite(machine.contour_orientation_rad):
         out["contour_orientation"] = fit(sim.orientation_rad / machine.contour_orientation_rad)
