@@ -542,6 +542,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm,
                                 first_sims=first_sims)
                       if opts.verify else (None, None))
+    del first_sims  # (the guarantee loop's first round: replaced where a round changed a segment)
     for sc in scheds:
         if hasattr(sc, "release_law"):
             sc.release_law()
@@ -560,6 +561,9 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
         # the simulation's own per-block maxima beside the model's (NaN: not verified)
         pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
         rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
+    # the simulations' bins are all read: a long program's are hundreds of megabytes, and the
+    # NC events and the written files come next
+    sims = sim = None
     flip_warnings = _flip_warnings(machine, segs, blocks)
     events, clamped = build_events(tp, machine, q_all, segs, blocks, tcp_out, inverse_time, opts)
     clock.append(("blocks", time.perf_counter()))
