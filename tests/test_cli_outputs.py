@@ -176,6 +176,26 @@ def test_the_umask_is_read_and_restored(monkeypatch):
         monkeypatch.setattr(atomic, "_UMASK", None)
 
 
+def test_files_written_together_land_together_or_not_at_all(tmp_path):
+    # a run's files are written as they are formatted (the block table piece by piece) and
+    # renamed only when all are written: a failure in any leaves the old files and no temps
+    from feedopt.io.atomic import atomic_write_files
+
+    (tmp_path / "a.nc").write_text("old program\n")
+
+    def parts():
+        yield "row 1\n"
+        raise RuntimeError("formatting failed")
+
+    with pytest.raises(RuntimeError):
+        atomic_write_files({tmp_path / "a.nc": "new program\n", tmp_path / "a.blocks.csv": parts()})
+    assert (tmp_path / "a.nc").read_text() == "old program\n"
+    assert not (tmp_path / "a.blocks.csv").exists() and not list(tmp_path.glob(".*.tmp"))
+    atomic_write_files({tmp_path / "a.nc": "new program\n", tmp_path / "a.blocks.csv": iter(["x\n", "y\n"])})
+    assert (tmp_path / "a.nc").read_text() == "new program\n"
+    assert (tmp_path / "a.blocks.csv").read_text() == "x\ny\n"
+
+
 # -- 5: a failed batch file loses its stale outputs --------------------------------------------
 
 def test_a_failed_batch_file_removes_its_older_outputs(tmp_path):

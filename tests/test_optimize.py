@@ -318,3 +318,30 @@ def test_a_released_problem_is_rebuilt_the_same():
     again = O.rebuilt(prob)
     assert again.stats is prob.stats and np.array_equal(again.geom.s, s)
     assert np.array_equal(again.pointwise_worst(coef), worst) and again.time(coef)[0] == T
+
+
+def test_a_compacted_problem_makes_its_geometry_again_when_asked():
+    # a run keeps of each problem's geometry only the grid and its limit scales; anything else
+    # asked of it makes the whole geometry again: the same ratios, and the scales the guarantee
+    # loop changes in place stay the arrays it holds
+    from feedopt.optimize import GridGeometry
+    from feedopt.pipeline import RunOptions, compute
+
+    res = compute(ROOT / "samples" / "ac5_blade.csv", ROOT / "configs" / "thesis-5axis-ac.yaml",
+                  RunOptions(verify=False))
+    sc = res.schedules[0]
+    prob, coef = sc.problem, sc.feed.coef
+    assert not isinstance(prob.geom, GridGeometry)  # (compute compacts it)
+    lean = prob.geom
+    scale = lean.scale_position
+    prob.expand()
+    full_q = prob.geom.q.copy()
+    worst = prob.pointwise_worst(coef)
+    assert np.allclose(worst, np.max(np.column_stack(list(sc.predictions().values())), axis=1), rtol=1e-12)
+    scale *= 0.5  # as the guarantee loop tightens a limit
+    prob.compact()
+    assert not isinstance(prob.geom, GridGeometry)
+    assert np.array_equal(prob.geom.q, full_q)  # (asked: made again)
+    assert isinstance(prob.geom, GridGeometry) and prob.geom.scale_position is scale
+    halved = prob.pointwise_worst(coef)
+    assert np.all(halved >= worst) and halved.max() > worst.max()

@@ -7,7 +7,7 @@ step acceptance: every accepted iterate satisfies all constraints on the grid.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, sparse
@@ -77,6 +77,26 @@ class Problem:
     def jet(self, coef):
         """h, h', h'' on the whole grid."""
         return tuple(_band_eval(B, self.band_start, coef) for B in self.band)
+
+    def compact(self) -> None:
+        """Keep of the grid's geometry only what the verification and the block reports read
+        (the grid, its limit scales and feed caps): the rest of a long segment's geometry is
+        hundreds of megabytes, and it is made again (:meth:`expand`) when anything asks for it,
+        as a repair of the guarantee loop does."""
+        if isinstance(self.geom, GridGeometry):
+            g = self.geom
+            self.geom = _LeanGrid(self, g.s, g.feed_cap_mm_s, g.scale_position, g.scale_orientation,
+                                  g.scale_drive)
+
+    def expand(self) -> None:
+        """The whole geometry again after :meth:`compact` (the same grid: :func:`setup`
+        with the same arguments), with the limit scales as they are now."""
+        lean = self.geom
+        if not isinstance(lean, _LeanGrid):
+            return
+        full = setup(*self.setup_args, self.extra_s).geom
+        self.geom = replace(full, scale_position=lean.scale_position, scale_orientation=lean.scale_orientation,
+                            scale_drive=lean.scale_drive)
 
     def release(self) -> None:
         """Free the grid's arrays (a long segment's problem holds hundreds of megabytes) before
@@ -177,6 +197,24 @@ class Problem:
         T = float(self.quad_w @ h ** (-2 / 3))
         grad = self.quad_B.T @ (self.quad_w * (-2 / 3) * h ** (-5 / 3))
         return T, grad
+
+
+class _LeanGrid:
+    """A compacted problem's grid (:meth:`Problem.compact`): s, the feed caps and the limit
+    scales (the arrays the guarantee loop scales in place); asking for anything else makes
+    the whole geometry again, and hands it that."""
+
+    def __init__(self, owner: Problem, s, feed_cap_mm_s, scale_position, scale_orientation, scale_drive):
+        self.owner, self.s, self.feed_cap_mm_s = owner, s, feed_cap_mm_s
+        self.scale_position, self.scale_orientation, self.scale_drive = scale_position, scale_orientation, scale_drive
+
+    def __getattr__(self, name):
+        # (only for what the instance lacks; never for special names, which copying and
+        # pickling look up before the instance is whole)
+        if name.startswith("__") or "owner" not in self.__dict__:
+            raise AttributeError(name)
+        self.owner.expand()
+        return getattr(self.owner.geom, name)
 
 
 def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: float | None = None,

@@ -387,6 +387,9 @@ def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.nda
     if getattr(sc, "problem", None) is not None:
         # (the verification and the block reports both read them: made where the schedule is)
         sc.predictions()
+        # what they read besides is the grid alone: a long segment's geometry is made again
+        # only if a round of the guarantee loop repairs the segment
+        sc.problem.compact()
     t1 = time.perf_counter()
     if not simulate:
         return sc, None, (t1 - t0, 0.0)

@@ -26,22 +26,37 @@ def file_mode() -> int:
     return 0o666 & ~_UMASK
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (same-directory temp file, fsync, rename), with
-    the mode a plain ``open(path, "w")`` would have given a new file."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+def atomic_write_text(path: str | Path, text) -> None:
+    """Write ``text`` (a string, or an iterable of strings written one after another) to
+    ``path`` atomically (same-directory temp file, fsync, rename), with the mode a plain
+    ``open(path, "w")`` would have given a new file."""
+    atomic_write_files({path: text})
+
+
+def atomic_write_files(files: dict) -> None:
+    """Write every ``path: text`` of ``files`` (text as in :func:`atomic_write_text`) to a
+    temp file beside its path, and only when all are written rename each over its path: a
+    failure while writing any of them leaves none (a long program's reports are written as
+    they are formatted, and its program beside them must not land alone)."""
+    done: list[tuple[str, Path]] = []
     try:
-        if hasattr(os, "fchmod"):
-            os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
+        for path, text in files.items():
+            p = Path(path)
+            fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+            done.append((tmp, p))
+            if hasattr(os, "fchmod"):
+                os.fchmod(fd, file_mode())
+            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+                for part in ([text] if isinstance(text, str) else text):
+                    f.write(part)
+                f.flush()
+                os.fsync(f.fileno())
+        for tmp, p in done:
+            os.replace(tmp, p)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        for tmp, _ in done:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
         raise

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import FeedoptError
-from .atomic import atomic_write_text
+from .atomic import atomic_write_files
 from .nc import format_program
 
 BLOCK_COLUMNS = ("block,source_line,s_start_mm,s_end_mm,length_mm,time_s,feed_start_mm_min,"
@@ -29,6 +29,12 @@ def _opt(v: float) -> str:
 
 def blocks_csv(res) -> str:
     """One row per NC feed block, in program order."""
+    return "".join(blocks_csv_parts(res))
+
+
+def blocks_csv_parts(res, rows: int = 4096):
+    """:func:`blocks_csv` as pieces of ``rows`` rows (a long program's table is tens of
+    megabytes of text; written piece by piece it never is in memory whole)."""
     out = [BLOCK_COLUMNS]
     n = 0
     s_off = 0.0
@@ -48,8 +54,12 @@ def blocks_csv(res) -> str:
                 f"{rep['axis_velocity_ratio'][b]:.4g}", f"{rep['axis_acceleration_ratio'][b]:.4g}",
                 f"{rep['axis_jerk_ratio'][b]:.4g}", str(rep["binding"][b]), str(k + 1),
                 _opt(rep["sim_contour_position_um"][b]), _opt(rep["sim_contour_orientation_mrad"][b])]))
+            if len(out) >= rows:
+                yield "\n".join(out) + "\n"
+                out = []
         s_off += float(bl.s_edges[-1])
-    return "\n".join(out) + "\n"
+    if out:
+        yield "\n".join(out) + "\n"
 
 
 def trajectory_csv(res) -> str:
@@ -193,7 +203,7 @@ def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
               + ("; coordinates: tooltip (TCP)" if res.tcp_out else "; coordinates: machine axes")]
     program = format_program(res.events, header, opts.nc, machine.kinematics.rotary_names, res.inverse_time,
                              inch=tp.units == "inch", tape_marks=getattr(tp, "tape_marks", (None, None)))
-    files = {f"{stem}.nc": program, f"{stem}.blocks.csv": blocks_csv(res)}
+    files = {f"{stem}.nc": program, f"{stem}.blocks.csv": blocks_csv_parts(res)}
     if opts.trajectory:
         files[f"{stem}.traj.csv"] = trajectory_csv(res)
     summary["outputs"] = {k[len(stem) + 1:].replace(".csv", "").replace(".json", ""): str(outdir / k)
@@ -211,6 +221,5 @@ def write_outputs(res, outdir: Path, stem: str, opts) -> dict:
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise FeedoptError(f"cannot create output directory {outdir}: {exc.strerror}") from None
-    for name, text in files.items():
-        atomic_write_text(outdir / name, text)
+    atomic_write_files({outdir / name: text for name, text in files.items()})
     return summary
