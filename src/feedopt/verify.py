@@ -273,6 +273,10 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
     ver = verify_schedules(machine, scheds, end_overshoot_limit_mm, first_sims)
     first_ok = bool(ver.summary["ok"])
     best = (unverified, _snapshot(scheds), ver) if first_ok else None
+    # whether the schedules are the best kept as they stand (nothing to restore: a restore
+    # sets every feed again, and their predictions, a run of the model along each segment,
+    # would be made again)
+    at_best = best is not None
     rounds = tightened = relaxed = 0
     span = GRID_PER_SPAN
 
@@ -298,7 +302,7 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
                 if over > 1.0:
                     sc.slow(0.97 / over)
                     tightened += 1
-                    changed = True
+                    changed, at_best = True, False
                     held[k] = None
                 continue
             if sc.feed is None:
@@ -350,6 +354,7 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
                 relaxed += 1
             else:
                 continue
+            at_best = False  # (the limit scales have changed, whatever becomes of the feed)
             coef = solve(prob, coef, only=only)
             before = (sc.feed, sc.duration_s)
             sc.set_feed(FeedSpline(prob.knots, coef, sc.feed.length_mm))
@@ -370,8 +375,10 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
         T = float(sum(sc.duration_s for sc in scheds))
         if ver.summary["ok"] and (best is None or T < best[0]):
             best = (T, _snapshot(scheds), ver)
-    if best is not None:
+            at_best = True
+    if best is not None and not at_best:
         _restore_snapshot(scheds, best[1])
+    if best is not None:
         ver = best[2]
     out = dict(ver.summary)
     out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, first_simulation_ok=first_ok,
