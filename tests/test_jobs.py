@@ -43,14 +43,15 @@ def test_jobs_write_the_same_files_as_one_process(tmp_path):
     runner = CliRunner()
     outs = {}
     out = tmp_path / "out"  # (the summary names the files it wrote: the same directory)
-    for jobs in (1, 2):
+    # (two and three processes: this one runs segments beside its workers, the shortest first)
+    for jobs in (1, 2, 3):
         r = runner.invoke(main, ["run", str(src), "-m", str(AC), "-o", str(out), "--jobs", str(jobs), "-q"])
         assert r.exit_code == 0, r.output
         outs[jobs] = {f.name: f.read_bytes() for f in sorted(out.iterdir())}
         for f in out.iterdir():
             f.unlink()
     assert set(outs[1]) == {"passes.nc", "passes.blocks.csv", "passes.summary.json"}
-    assert outs[1] == outs[2]
+    assert outs[1] == outs[2] == outs[3]
     summary = outs[2]["passes.summary.json"].decode()
     assert '"spans": 3' in summary and '"jobs"' not in summary
 

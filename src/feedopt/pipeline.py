@@ -401,6 +401,57 @@ def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.nda
     return sc, sim, (t1 - t0, time.perf_counter() - t1)
 
 
+#: segments handed to each worker process ahead of the one it runs (so that it never waits
+#: on the main process, which runs segments too)
+_AHEAD = 2
+
+
+def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate: bool, jobs: int) -> list:
+    """:func:`_schedule_one` of every work item on ``jobs`` processes: ``jobs - 1`` workers and
+    this one. The workers take the longest segments first and this process the shortest
+    (it starts at once, while the workers still import), each worker holding _AHEAD items."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
+    todo = list(order)  # longest first: workers take from the front, this process from the back
+    out = [None] * len(work)
+    done = 0
+    with cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn")) as ex:
+        inflight: dict = {}
+
+        def top_up():
+            while todo and len(inflight) < _AHEAD * (jobs - 1):
+                k = todo.pop(0)
+                inflight[ex.submit(_schedule_one, work[k][0], machine, work[k][1], work[k][2], opts, simulate)] = k
+
+        def collect(futures):
+            nonlocal done
+            for f in futures:
+                out[inflight.pop(f)] = f.result()
+                done += 1
+                note(f"scheduling segments: {done} of {len(work)} done ({jobs} processes)", done, len(work))
+
+        note(f"scheduling segment 1 of {len(work)} ({jobs} processes)", 0, len(work))
+        try:
+            top_up()
+            while todo or inflight:
+                if todo:
+                    k = todo.pop()
+                    out[k] = _schedule_one(work[k][0], machine, work[k][1], work[k][2], opts, simulate)
+                    done += 1
+                    note(f"scheduling segments: {done} of {len(work)} done ({jobs} processes)", done, len(work))
+                    collect([f for f in inflight if f.done()])
+                else:
+                    collect(cf.wait(inflight, return_when=cf.FIRST_COMPLETED).done)
+                top_up()
+        except BaseException:
+            for f in inflight:
+                f.cancel()
+            raise
+    return out
+
+
 def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunOptions,
                  simulate: bool = False, timings: dict | None = None) -> tuple[list[Schedule], list | None]:
     """Schedule every cutting segment on its own, from rest to rest; with ``simulate`` also
@@ -415,25 +466,8 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunO
             note(f"scheduling segment {k + 1} of {len(work)}", k, len(work))
             out.append(_schedule_one(sg, machine, prog, lines, opts, simulate))
     else:
-        import concurrent.futures as cf
-        import multiprocessing
-
         worker_env(jobs)
-        # the longest segments first, so that no worker is left with a long one at the end
-        order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
-        out = [None] * len(work)
-        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
-            futs = {ex.submit(_schedule_one, work[k][0], machine, work[k][1], work[k][2], opts, simulate): k
-                    for k in order}
-            note(f"scheduling segment 1 of {len(work)} ({jobs} workers)", 0, len(work))
-            try:
-                for done, fut in enumerate(cf.as_completed(futs), start=1):
-                    out[futs[fut]] = fut.result()
-                    note(f"scheduling segments: {done} of {len(work)} done ({jobs} workers)", done, len(work))
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
+        out = _schedule_parallel(work, machine, opts, simulate, jobs)
     if timings is not None:
         timings["optimize"] = float(sum(t[0] for _, _, t in out))
         timings["simulate"] = float(sum(t[1] for _, _, t in out))

@@ -20,41 +20,35 @@ FREE_MARGIN = 0.10
 CHUNK = 1 << 18
 
 
-class _Largest(dict):
-    """A ratio table that keeps only the largest of what is put in it, as ``largest``."""
-
-    def __setitem__(self, key, value):
-        cur = self.get("largest")
-        super().__setitem__("largest", value if cur is None else np.maximum(cur, value))
-
-
 def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = False) -> dict:
     """Per bin of the simulation's motion (tail excluded; ``sim.bin_samples`` servo samples a
     bin), the largest ratio value/limit of every limit family in it: axis v/a/j (largest over
     the axes), tangential v/a/j, the programmed-feed cap, simulated contour and orientation
     errors. Differences of order k are taken backward, so sample i sees the motion up to i.
-    With ``largest``, only the largest over the families (``{"largest": ...}``): a long
-    program's nine tables of bins at once would take hundreds of megabytes."""
+    With ``largest``, only the largest over the families (``{"largest": ...}``), kept in one
+    table: a long program's nine tables of bins at once would take hundreds of megabytes."""
     from .simulate import pool_max
 
     dt = machine.servo_period_s
     B = sim.bin_samples
     m = max(law.size - 1, 1)  # the last sample sits at the exact end time, off the period
     nb = -(-m // B)
-    out = _Largest() if largest else {}
+    out: dict = {"largest": np.zeros(nb)} if largest else {}
 
-    def fit(x):
-        r = np.zeros(nb)
-        r[: min(nb, x.size)] = x[:nb]
-        return r
+    def put(name, bins, x):
+        # the bins of a family (a slice of its table), or in place into the one table
+        if largest:
+            view = out["largest"][bins]
+            np.maximum(view, x, out=view)
+        else:
+            out.setdefault(name, np.zeros(nb))[bins] = x
+
+    def whole(x):
+        return slice(0, min(nb, x.size)), x[:nb]
 
     for kind in ("velocity", "acceleration", "jerk"):
-        out[f"axis.{kind}"] = fit(sim.axis_ratio[kind])
+        put(f"axis.{kind}", *whole(sim.axis_ratio[kind]))
     t = machine.tangential
-    # (filled in place, a chunk of whole bins at a time: lists of pieces joined at the end
-    # would hold a long program's bins twice)
-    tang = {"velocity": np.zeros(nb), "acceleration": np.zeros(nb), "jerk": np.zeros(nb)}
-    prog = np.zeros(nb) if feed_cap is not None else None
     # in chunks of whole bins (with the three samples before each for the differences): the
     # law holds every servo sample, and a long program has tens of millions of them
     step = max(B, (CHUNK // B) * B)
@@ -71,20 +65,21 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
                 r[k:] = np.abs(d) / dt ** k / lim
             if a == 0:
                 r[:k] = 0.0
-            tang[kind][bins] = pool_max(r[pre:], B)
+            put(f"tangential.{kind}", bins, pool_max(r[pre:], B))
         if feed_cap is not None:
             sc = s[pre:]
             cap = feed_cap(sc) if callable(feed_cap) else np.broadcast_to(feed_cap, sc.shape)
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = np.where(np.isfinite(cap) & (cap > 0), f[pre:] / cap, 0.0)
-            prog[bins] = pool_max(r, B)
-    for kind, v in tang.items():
-        out[f"tangential.{kind}"] = v
-    if feed_cap is not None:
-        out["programmed_feed"] = prog
-    out["contour_position"] = fit(sim.contour_mm / machine.contour_position_mm)
+            put("programmed_feed", bins, pool_max(r, B))
+    if not largest:
+        for kind in ("velocity", "acceleration", "jerk"):
+            out.setdefault(f"tangential.{kind}", np.zeros(nb))
+        if feed_cap is not None:
+            out.setdefault("programmed_feed", np.zeros(nb))
+    put("contour_position", *whole(sim.contour_mm / machine.contour_position_mm))
     if np.isfinite(machine.contour_orientation_rad):
-        out["contour_orientation"] = fit(sim.orientation_rad / machine.contour_orientation_rad)
+        put("contour_orientation", *whole(sim.orientation_rad / machine.contour_orientation_rad))
     return out
 
 
