@@ -39,7 +39,8 @@ import os
 import re
 from pathlib import Path
 
-from feedopt.optimize import REFINE_ROUNDS, solve
+from feedopt.optimize import solve
+from feedopt.refine import REFINE_ROUNDS
 from feedopt.pipeline import RunOptions
 
 #: the SLP's relative cycle-time tolerance (optimize.solve's ``tol``)

@@ -9,7 +9,7 @@ from scipy import integrate
 
 from feedopt.feed import FEED_DEGREE, FeedSpline, feed_knots, feed_time_law, scurve_ramp
 from feedopt.machine import parse_machine
-from feedopt.optimize import optimize_segment
+from feedopt.refine import optimize_segment
 from feedopt.schedule import feed_cap_function
 from feedopt.path import fit_path
 from feedopt.pipeline import RunOptions, run
@@ -184,7 +184,8 @@ def _dense_worst(prob, coef, per_interval=10):
 
 def test_limits_hold_between_grid_points_after_refinement():
     from feedopt.io.csv import read_csv
-    from feedopt.optimize import initial_feed, refine, setup, solve
+    from feedopt.optimize import initial_feed, setup, solve
+    from feedopt.refine import refine
     from feedopt.pipeline import fit_segments
     from feedopt.machine import load_machine
 
@@ -206,7 +207,7 @@ def test_limits_hold_between_grid_points_after_refinement():
 def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
     # the check between the grid points runs in pieces of the grid, the response model carried
     # from piece to piece: the same peaks as in one piece
-    import feedopt.optimize as O
+    import feedopt.refine as O
     from feedopt.pipeline import RunOptions, compute
 
     root = Path(__file__).resolve().parents[1]
@@ -265,7 +266,7 @@ def test_knots_split_by_time_keep_the_first_feed_and_shorten_the_cycle(tmp_path,
     from scipy.sparse.linalg import spsolve
 
     from feedopt import knots as kn
-    from feedopt import optimize as opt
+    from feedopt import refine as opt
     from feedopt.feed import basis_matrices
     from feedopt.pipeline import compute
 

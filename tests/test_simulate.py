@@ -75,7 +75,7 @@ def test_closest_points_on_a_circle():
 
 def test_guarantee_loop_tightens_an_optimistic_model():
     # the optimizer believes a third of the true tracking coefficients; the loops stay true
-    from feedopt.optimize import optimize_segment
+    from feedopt.refine import optimize_segment
 
     res = compute(ROOT / "samples" / "planar_corners.csv", XY, RunOptions(verify=False))
     true_machine = res.machine

@@ -16,7 +16,7 @@ from feedopt.geometry import grid_geometry
 from feedopt.errors import FeedoptError, InputError
 from feedopt.feed import constant_feed_law
 from feedopt.machine import load_machine, parse_machine, with_contour_model
-from feedopt.optimize import optimize_segment
+from feedopt.refine import optimize_segment
 from feedopt.path import fit_path
 from feedopt.simulate import simulate_segment
 

@@ -2,21 +2,20 @@ r"""The feed optimizer: minimise cycle time :math:`T = \int ds / f` under every 
 
 Sequential linear programming with HiGHS (scipy.optimize.linprog) on the control points of the
 feed spline h = f^(3/2), from a feasible start, with a trust region and a feasibility-keeping
-step acceptance: every accepted iterate satisfies all constraints on the grid.
+step acceptance: every accepted iterate satisfies all constraints on the grid. What follows
+the first solve (the limits between grid points, knots split by time) is in refine.py.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, sparse
 
 from .constraints import STATE_CHUNK, Constraint, ContourError, Ratios, build_constraints, evaluate, kinematic
-from .errors import FeedoptError
-from .feed import FEED_DEGREE, FeedSpline, basis_matrices, feed_knots, span_points
+from .feed import FEED_DEGREE, basis_matrices, feed_knots, span_points
 from .geometry import GridGeometry, grid_geometry
-from .knots import default_knots, split_by_time
+from .knots import default_knots
 from .machine import Machine
 from .path import PathSpline
 
@@ -35,14 +34,6 @@ POLISH_TOL = 1e-6
 #: own response, but sampled on the optimizer's grid (a ratio may peak REFINE_TOL above it
 #: between grid points) and continuous where the servo holds each command for a period
 RESPONSE_MARGIN = 0.005
-#: grid intervals checked at once for peaks between the grid points
-BETWEEN_PIECE = 4096
-#: points per grid interval (less one) that look for ratios peaking between grid points, the
-#: excess tolerated there, and the rounds of adding such peaks to the grid
-REFINE_SUB, REFINE_TOL, REFINE_ROUNDS = 4, 2e-3, 3
-#: the second solve runs when the first leaves more than this share of its time with no
-#: predicted ratio within FREE_MARGIN of its limit (the verifier's free time, on the grid)
-SPLIT_FREE_SHARE, FREE_MARGIN = 0.10, 0.10
 #: grid points whose ratios (with their partials) are evaluated at once along a whole segment
 POINT_CHUNK = 32768
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
@@ -769,228 +760,3 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
             break
     stats.update(iterations=stats.get("lp", 0), history=history, sweeps=sweep + 1)
     return coef
-
-
-def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
-                       tol: float = REFINE_TOL) -> np.ndarray:
-    """Points between the grid points where a ratio exceeds 1 + tol (the largest in each interval).
-
-    The limits are imposed on the grid; ratios with sharp features (axis jerk and the contour
-    error where the curvature steps) can peak between its points. ``sub - 1`` points in each
-    interval find those peaks.
-    """
-    from .constraints import kinematic
-
-    s0 = prob.geom.s
-    t = np.arange(1, sub) / sub
-    s = (s0[:-1, None] + np.diff(s0)[:, None] * t).ravel()
-    path, machine, cap, _, c_start, _ = prob.setup_args
-    worst = np.empty((s0.size - 1, sub - 1))
-    local = [c for c in prob.constraints if not getattr(c, "nonlocal_", False)]
-    nonlocal_ = prob.nonlocal_constraints
-    x0 = None
-    # In pieces of the grid (the denser grid's geometry and ratios of a long segment at once
-    # would take gigabytes): each piece's grid points and the points between them, the
-    # response model carried from the last piece's final state.
-    for a in range(0, s0.size - 1, BETWEEN_PIECE):
-        b = min(s0.size - 1, a + BETWEEN_PIECE)
-        s_piece = np.concatenate([np.column_stack([s0[a:b], s[a * (sub - 1): b * (sub - 1)].reshape(-1, sub - 1)]
-                                                  ).ravel(), s0[b:b + 1]])
-        capv = cap(s_piece) if callable(cap) else np.broadcast_to(cap, s_piece.shape)
-        geom = grid_geometry(path, machine, s_piece, capv, c_start=c_start)
-        for name in ("scale_position", "scale_orientation", "scale_drive"):
-            # the guarantee loop's local scales hold between grid points as at their neighbours
-            scale = getattr(prob.geom, name)
-            if scale is not None:
-                getattr(geom, name)[:] = np.interp(s_piece, s0, scale)
-        h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s_piece))
-        h = np.maximum(h, 0.0)
-        kin = kinematic(geom, h, h1, h2)
-        rs = [c.ratios(geom, kin) for c in local]
-        if nonlocal_:
-            resp = nonlocal_[0].response
-            last = b == s0.size - 1
-            x, _ = resp.states(geom.s, h, h1, kin, x0, a == 0, last)
-            e = resp.errors(x, kin, geom.q, prob.geom.q[0])
-            tail = resp.tail(x[-1], geom.q[-1] - prob.geom.q[0]) if last else None
-            rs += [c.map_errors(geom, e, tail=tail) for c in nonlocal_]
-            x0 = x[-1]
-        w = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
-        worst[a:b] = w[:-1].reshape(-1, sub)[:, 1:]
-    prob.stats["_between_max"] = float(worst.max()) if worst.size else 0.0
-    k = worst.argmax(axis=1)
-    rows = np.flatnonzero(worst[np.arange(k.size), k] > 1.0 + tol)
-    return s.reshape(-1, sub - 1)[rows, k[rows]]
-
-
-def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray | None:
-    """Feasible again after grid points were added, by lowering the feed around each violation
-    with flanks a few control points wide (a sheer local dip would break the jerk limits, and
-    the series model's jerk terms, on its flanks), wider flanks if that fails. Each round
-    lowers h by r^(-3/4), the exact fix for a ratio growing like f^2, and repeats while a ratio
-    that grows slower is still above its limit. None when it does not get there."""
-    for taper in tapers:
-        trial = coef
-        for _ in range(rounds):
-            worst = prob.pointwise_worst(trial)
-            if worst.max() <= 1.0:
-                return trial
-            core = _support_min(prob, np.where(worst > 1.0, worst ** -0.75 * 0.998, 1.0))
-            fac = core.copy()
-            for d in range(1, taper + 1):
-                ramp = 1.0 - (1.0 - core) * (1.0 - d / (taper + 1))
-                fac[d:] = np.minimum(fac[d:], ramp[:-d])
-                fac[:-d] = np.minimum(fac[:-d], ramp[d:])
-            trial = trial * fac
-    return None
-
-
-def _scale_down(prob: Problem, coef: np.ndarray, rounds: int = 8) -> np.ndarray | None:
-    """Feasible again by one scale on the whole segment (no new flanks anywhere), or None."""
-    for _ in range(rounds):
-        r = prob.max_ratio(coef)
-        if r <= 1.0:
-            return coef
-        coef = coef * (r ** -0.75 * 0.999)
-    return None
-
-
-def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_iter: int = 8,
-           max_loss: float = 0.05) -> tuple[Problem, np.ndarray]:
-    """Exchange method for the limits between grid points: add the points where a ratio peaks
-    above its limit to the grid, make the feed feasible there again and re-optimise; until no
-    interval breaks a limit by more than REFINE_TOL, or the rounds run out.
-
-    Feasibility comes from a local dip with tapered flanks (then only the windows the new
-    points touch are re-optimised) or else from one scale on the segment (then all windows
-    are). When neither costs less than ``max_loss`` of the cycle time the refinement stops
-    there and keeps the last schedule, feasible on its own grid; ``stats`` records the
-    largest ratio left between grid points either way.
-    """
-    stats = prob.stats
-    peaks = between_grid_peaks(prob, coef)
-    for _ in range(rounds):
-        if peaks.size == 0:
-            break
-        T = prob.time(coef)[0]
-        # the candidate's grid is built in the place of this one's (made again if kept)
-        prob.release()
-        cand = setup(*prob.setup_args, np.concatenate([prob.extra_s, peaks]))
-        cand.stats = stats
-        new = np.isin(cand.geom.s, peaks)
-        only = _support_min(cand, (~new).astype(float)) == 0.0
-        trial = _taper_down(cand, coef)
-        if trial is None or cand.time(trial)[0] > (1 + max_loss) * T:
-            trial, only = _scale_down(cand, coef), None
-        if trial is None or cand.time(trial)[0] > (1 + max_loss) * T:
-            stats["refine_gave_up"] = True
-            del cand, trial
-            prob = rebuilt(prob)
-            break
-        stats["refined_points"] = stats.get("refined_points", 0) + int(peaks.size)
-        prob, coef = cand, solve(cand, trial, max_iter=max_iter, only=only, sweeps=1)
-        peaks = between_grid_peaks(prob, coef)
-    # what the last check found, on the schedule kept
-    stats["between_grid_max_ratio"] = stats.pop("_between_max")
-    return prob, coef
-
-
-def free_spans(prob: Problem, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Per knot span, its time [s] at the feed and whether a grid interval in it has no
-    predicted ratio within FREE_MARGIN of its limit; and that free share of the cycle time."""
-    inner = np.unique(prob.knots)
-    h = np.maximum(prob.quad_B @ coef, 1e-12)
-    # quad points come span by span, _GL_X.size to a span
-    span_t = (prob.quad_w * h ** (-2 / 3)).reshape(-1, _GL_X.size).sum(axis=1)
-    s = prob.geom.s
-    worst = prob.pointwise_worst(coef)
-    mid = 0.5 * (s[1:] + s[:-1])
-    # (midpoint rule: the ends' zero feed would make the trapezoid's time infinite)
-    dt = np.diff(s) * np.maximum(basis_matrices(prob.knots, mid)[0] @ coef, 1e-12) ** (-2 / 3)
-    free = (worst[1:] < 1.0 - FREE_MARGIN) & (worst[:-1] < 1.0 - FREE_MARGIN)
-    span_of = np.clip(np.searchsorted(inner, mid, side="right") - 1, 0, inner.size - 2)
-    free_span = np.bincount(span_of[free], minlength=inner.size - 1) > 0
-    share = float((dt * free).sum() / max(dt.sum(), 1e-300))
-    return span_t, free_span, share
-
-
-def split_knots(prob: Problem, coef: np.ndarray) -> np.ndarray | None:
-    """The feed's knots with the slow spans of the free stretches split by time
-    (:func:`knots.split_by_time`), or None when the first solve leaves little free time
-    (SPLIT_FREE_SHARE) or no span to split. The first feed is exactly a spline of the new
-    knots, so the second solve starts from it and re-optimises only where knots were added.
-    """
-    span_t, free_span, share = free_spans(prob, coef)
-    prob.stats["free_share_first"] = share
-    if share <= SPLIT_FREE_SHARE:
-        return None
-    return split_by_time(prob.knots, span_t, free_span)
-
-
-def resolve_split(prob: Problem, coef: np.ndarray, max_iter: int = 40) -> tuple[Problem, np.ndarray]:
-    """Second solve on knots split by time (:func:`split_knots`), from the first's feed; the
-    first is kept when there is nothing to split or the second is not faster."""
-    knots = split_knots(prob, coef)
-    if knots is None:
-        return prob, coef
-    path, machine, cap, _, c_start, programmed = prob.setup_args
-    # the split knots' grid is built in the place of the first one's (made again if kept)
-    prob.release()
-    cand = setup(path, machine, cap, knots, c_start, programmed, prob.extra_s)
-    cand.stats = prob.stats
-    # exact: the old spline lies in the new knots' space, and the grid determines it
-    from scipy.sparse.linalg import spsolve
-
-    B = basis_matrices(knots, cand.geom.s)[0]
-    h_old = basis_matrices(prob.knots, cand.geom.s)[0] @ coef
-    start = spsolve((B.T @ B).tocsc(), B.T @ h_old)
-    start = np.clip(start, 0.0, None)
-    start[0] = start[-1] = 0.0
-    # the first feed's time (on the new knots' quadrature: near the ends, where h -> 0, the
-    # old one's differs), which the second solve has to beat
-    T_old = cand.time(start)[0]
-    if cand.max_ratio(start) > 1.0:
-        # the new grid points see the old feed between the old ones
-        start = _taper_down(cand, start)
-        if start is None:
-            del cand
-            return rebuilt(prob), coef
-    inner = np.unique(knots)
-    added = inner[~np.isin(inner, prob.knots)]
-    # the control points whose support holds an added knot are re-optimised
-    first = np.searchsorted(knots, added, side="left") - FEED_DEGREE - 1
-    only = np.zeros(cand.n_coef, dtype=bool)
-    for d in range(FEED_DEGREE + 2):
-        only[np.clip(first + d, 0, cand.n_coef - 1)] = True
-    lp_before = cand.stats.get("lp", 0)
-    new = solve(cand, start, max_iter=max_iter, only=only, sweeps=1)
-    cand, new = refine(cand, new)
-    cand.stats["split_lp"] = cand.stats.get("lp", 0) - lp_before
-    cand.stats["split_spans"] = int(inner.size - 1)
-    if cand.time(new)[0] >= T_old:
-        del cand
-        return rebuilt(prob), coef
-    return cand, new
-
-
-def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
-                     spacing_mm: float | None = None, c_start: float | None = None,
-                     programmed_feed: bool = True, max_iter: int = 40) -> tuple[FeedSpline, Problem]:
-    """Time-optimal feed (within the SLP tolerance) for one segment, feasible on the grid."""
-    prob = setup(path, machine, feed_cap_mm_s, spacing_mm, c_start, programmed_feed)
-    coef0 = initial_feed(prob)
-    if not np.any(coef0 > 0):
-        raise FeedoptError("no feasible feed: some limit cannot be met even at a crawl")
-    prob.stats["initial_time_s"] = prob.time(coef0)[0]
-    t0 = time.perf_counter()
-    # One sweep: the windows overlap by a third, and a second sweep gained at most 1.2e-4 of
-    # the cycle time on every bundled and public input (at about 15% of the solve's cost)
-    coef = solve(prob, coef0, max_iter=max_iter, sweeps=1)
-    prob, coef = refine(prob, coef)
-    if spacing_mm is None and prob.nonlocal_constraints:
-        # (with the servo-response model: under the series and two-axis models the guarantee
-        # loop moves the limits afterwards, so their free time does not say where the feed is
-        # slow, and split knots would multiply the cost of every round)
-        prob, coef = resolve_split(prob, coef, max_iter)
-    prob.stats["seconds"] = time.perf_counter() - t0
-    return FeedSpline(prob.knots, coef, path.length_mm), prob

@@ -11,7 +11,8 @@ import numpy as np
 from .errors import FeedoptError
 from .feed import FeedSpline, TimeLaw, _interval_times, constant_feed_law, feed_time_law, law_nodes
 from .machine import Machine
-from .optimize import Problem, optimize_segment, setup
+from .optimize import Problem, setup
+from .refine import optimize_segment
 
 
 @dataclass
