@@ -107,12 +107,17 @@ class Verification:
     grid_ratio_drive: list = None
 
 
-def _grid_max(grid_s: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
-    idx = np.clip(np.searchsorted(grid_s, s), 0, grid_s.size - 1)
-    left = np.clip(idx - 1, 0, grid_s.size - 1)
-    idx = np.where(np.abs(grid_s[left] - s) < np.abs(grid_s[idx] - s), left, idx)
+def _grid_max(grid_s: np.ndarray, s: np.ndarray, v: np.ndarray, per: float = 1.0) -> np.ndarray:
+    """The largest ``v / per`` at each grid point's nearest bins, CHUNK bins at a time (a
+    long program's bins, with the indices and distances of every one at once, would take
+    hundreds of megabytes)."""
     out = np.zeros(grid_s.size)
-    np.maximum.at(out, idx, v)
+    for a in range(0, s.size, CHUNK):
+        sa = s[a:a + CHUNK]
+        idx = np.clip(np.searchsorted(grid_s, sa), 0, grid_s.size - 1)
+        left = np.clip(idx - 1, 0, grid_s.size - 1)
+        idx = np.where(np.abs(grid_s[left] - sa) < np.abs(grid_s[idx] - sa), left, idx)
+        np.maximum.at(out, idx, v[a:a + CHUNK] / per)
     return out
 
 
@@ -159,9 +164,9 @@ def verify_schedules(machine: Machine, schedules: list, end_overshoot_limit_mm: 
             rd.append(np.array([sim.drive_samples.max()]))
         else:
             g = sc.problem.geom.s
-            rp.append(_grid_max(g, sim.s_ref, sim.contour_mm / machine.contour_position_mm))
+            rp.append(_grid_max(g, sim.s_ref, sim.contour_mm, machine.contour_position_mm))
             lim_o = machine.contour_orientation_rad
-            ro.append(_grid_max(g, sim.s_ref, sim.orientation_rad / lim_o) if np.isfinite(lim_o)
+            ro.append(_grid_max(g, sim.s_ref, sim.orientation_rad, lim_o) if np.isfinite(lim_o)
                       else np.zeros(g.size))
             rd.append(_grid_max(g, sim.drive_s, sim.drive_samples))
         sims.append(sim)
@@ -239,11 +244,12 @@ def _restore_snapshot(scheds: list, snap: list) -> None:
 def block_maxima(t_edges: np.ndarray, sim) -> tuple[np.ndarray, np.ndarray]:
     """Simulated contour and orientation errors, the largest in each block (the settling
     tail counts for the last block)."""
-    k = np.clip(np.searchsorted(t_edges, sim.t_s, side="right") - 1, 0, t_edges.size - 2)
     pos = np.zeros(t_edges.size - 1)
-    np.maximum.at(pos, k, sim.contour_mm)
     ori = np.zeros_like(pos)
-    np.maximum.at(ori, k, sim.orientation_rad)
+    for a in range(0, sim.t_s.size, CHUNK):  # (in chunks of bins, as in _grid_max)
+        k = np.clip(np.searchsorted(t_edges, sim.t_s[a:a + CHUNK], side="right") - 1, 0, t_edges.size - 2)
+        np.maximum.at(pos, k, sim.contour_mm[a:a + CHUNK])
+        np.maximum.at(ori, k, sim.orientation_rad[a:a + CHUNK])
     return pos, ori
 
 
