@@ -106,26 +106,33 @@ def scale_table(sizes, shared: bool) -> None:
     print()
 
 
-def jobs_table(n_points: int = 2000, passes: int = 4) -> None:
+def jobs_table(n_points: int = 2000, passes: int = 4, repeats: int = 3) -> None:
     print(f"## `run --jobs N` on a program of {passes} passes joined by rapids ({n_points} CL points)")
-    print(f"{'jobs':>4} {'wall s':>7} {'speed-up':>8} {'outputs (sha256 of every file)':>30}")
+    print(f"(one and two jobs alternated {repeats} times: this machine's wall times vary by 20% from run "
+          "to run; the speed-up is of the medians)")
+    print(f"{'jobs':>4} {'median s':>8} {'runs s':>22} {'speed-up':>8} {'outputs (sha256 of every file)':>30}")
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         P, O = wound_5axis(n_points)
         k = n_points // passes
         src = write_ngc_passes(d / "passes.ngc", [(P[i * k:(i + 1) * k], O[i * k:(i + 1) * k])
                                                   for i in range(passes)], AC)
-        base = None
         out = d / "out"  # (the summary names the files it wrote: one directory for both)
+        walls, digests, rounds = {1: [], 2: []}, {1: set(), 2: set()}, {}
+        for _ in range(repeats):
+            for jobs in (1, 2):
+                t0 = time.perf_counter()
+                r = run_case(src, AC, out, jobs)
+                walls[jobs].append(time.perf_counter() - t0)
+                digests[jobs].add(_digest(out))
+                rounds[jobs] = r["rounds"]
+                for f in out.iterdir():
+                    f.unlink()
+        med = {j: sorted(w)[len(w) // 2] for j, w in walls.items()}
         for jobs in (1, 2):
-            t0 = time.perf_counter()
-            r = run_case(src, AC, out, jobs)
-            wall = time.perf_counter() - t0
-            base = base or wall
-            print(f"{jobs:4d} {wall:7.1f} {base / wall:8.2f} {_digest(out):>30}  (guarantee rounds: {r['rounds']})",
-                  flush=True)
-            for f in out.iterdir():
-                f.unlink()
+            runs = " ".join(f"{w:.1f}" for w in walls[jobs])
+            print(f"{jobs:4d} {med[jobs]:8.1f} {runs:>22} {med[1] / med[jobs]:8.2f} {' '.join(sorted(digests[jobs])):>30}"
+                  f"  (guarantee rounds: {rounds[jobs]})", flush=True)
     print()
 
 
