@@ -240,7 +240,8 @@ def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
     prob.stats["initial_time_s"] = prob.time(coef0)[0]
     t0 = time.perf_counter()
     # One sweep: the windows overlap by a third, and a second sweep gained at most 1.2e-4 of
-    # the cycle time on every bundled and public input (at about 15% of the solve's cost)
+    # the cycle time on every bundled and public input and 2.9e-4 on a 60k-point wound path
+    # (at about 15% of the solve's cost)
     coef = solve(prob, coef0, max_iter=max_iter, sweeps=1)
     prob, coef = refine(prob, coef)
     if spacing_mm is None and prob.nonlocal_constraints:
