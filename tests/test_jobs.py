@@ -74,3 +74,16 @@ def test_errors_cross_from_workers_intact():
         back = pickle.loads(pickle.dumps(e))
         assert type(back) is type(e) and str(back) == str(e)
     assert pickle.loads(pickle.dumps(InputError("a.ngc", None, "x"))).line is None
+
+
+def test_blocks_planned_with_a_schedule_follow_the_guarantee_loop():
+    # blocks are planned where each segment is scheduled and kept only where the guarantee
+    # loop leaves the segment as it was: after its rounds (the planar sample takes several),
+    # every segment's blocks last exactly its final duration and report its final feed
+    from feedopt.pipeline import RunOptions, compute
+
+    res = compute(ROOT / "samples" / "planar_corners.csv", ROOT / "configs" / "thesis-2axis.yaml", RunOptions())
+    assert res.summary["verified"]["rounds"] > 0
+    for sc, bl, rep in zip(res.schedules, res.blocks, res.reports):
+        assert abs(bl.t_edges[-1] - bl.t_edges[0] - sc.duration_s) <= 1e-9 * sc.duration_s
+        np.testing.assert_allclose(rep["feed_start"], sc.feed_at(bl.s_edges[:-1]) * 60, rtol=1e-12)

@@ -367,10 +367,11 @@ def worker_env(jobs: int) -> None:
 
 
 def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.ndarray, opts: RunOptions,
-                  simulate: bool = False):
+                  simulate: bool = False, bopts: BlockOptions | None = None):
     """One segment's schedule (and, with ``simulate``, its first simulation): the unit of work
     of ``--jobs``, a plain function of picklable arguments. Also returns the seconds each
-    part took."""
+    part took, and with ``bopts`` the segment's blocks and their report as planned for this
+    feed and simulation (None for an orientation-only move): ``(feed, blocks, report)``."""
     t0 = time.perf_counter()
     if getattr(sg, "rotary", False):
         from .rotary import schedule_rotary
@@ -391,25 +392,41 @@ def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.nda
         # only if a round of the guarantee loop repairs the segment
         sc.problem.compact()
     t1 = time.perf_counter()
-    if not simulate:
-        return sc, None, (t1 - t0, 0.0)
-    from .verify import simulate_schedule
+    sim = None
+    if simulate:
+        from .verify import simulate_schedule
 
-    sim = simulate_schedule(machine, sc)
-    if hasattr(sc, "release_law"):
-        sc.release_law()  # (not worth its bytes through a pipe, nor its memory until asked for)
-    return sc, sim, (t1 - t0, time.perf_counter() - t1)
+        sim = simulate_schedule(machine, sc)
+        if hasattr(sc, "release_law"):
+            sc.release_law()  # (not worth its bytes through a pipe, nor its memory until asked for)
+    t2 = time.perf_counter()
+    planned = None
+    if bopts is not None and not getattr(sc, "rotary", False):
+        # (the blocks too are the segment's alone: planned where it is, kept where the guarantee
+        # loop leaves the segment as it was)
+        bl = plan_blocks(sc, machine, lines, bopts)
+        planned = (sc.feed, bl, _with_sim_maxima(block_report(sc, bl), bl, sim))
+    return sc, sim, (t1 - t0, t2 - t1), planned
 
 
-#: segments handed to each worker process ahead of the one it runs (so that it never waits
-#: on the main process, which runs segments too)
+def _with_sim_maxima(rep: dict, bl: SegmentBlocks, sim) -> dict:
+    """A block report with the simulation's own per-block maxima beside the model's (NaN: not
+    verified)."""
+    pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
+    rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
+    return rep
+
+
+#: segments a worker process holds: the one it runs and one waiting (so that it does not idle
+#: while this process, which runs segments too, is busy with one)
 _AHEAD = 2
 
 
-def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate: bool, jobs: int) -> list:
+def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate: bool, jobs: int,
+                       bopts: BlockOptions | None = None) -> list:
     """:func:`_schedule_one` of every work item on ``jobs`` processes: ``jobs - 1`` workers and
     this one. The workers take the longest segments first and this process the shortest
-    (it starts at once, while the workers still import), each worker holding _AHEAD items."""
+    (it starts at once, while the workers still import), each worker holding up to _AHEAD."""
     import concurrent.futures as cf
     import multiprocessing
 
@@ -421,9 +438,12 @@ def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate:
         inflight: dict = {}
 
         def top_up():
-            while todo and len(inflight) < _AHEAD * (jobs - 1):
+            # a segment waiting behind a worker's is one this process could have begun: only
+            # while more segments are left than workers does each worker hold one in waiting
+            while todo and len(inflight) < (jobs - 1) * (_AHEAD if len(todo) > jobs - 1 else 1):
                 k = todo.pop(0)
-                inflight[ex.submit(_schedule_one, work[k][0], machine, work[k][1], work[k][2], opts, simulate)] = k
+                inflight[ex.submit(_schedule_one, work[k][0], machine, work[k][1], work[k][2], opts, simulate,
+                                   bopts)] = k
 
         def collect(futures):
             nonlocal done
@@ -438,7 +458,7 @@ def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate:
             while todo or inflight:
                 if todo:
                     k = todo.pop()
-                    out[k] = _schedule_one(work[k][0], machine, work[k][1], work[k][2], opts, simulate)
+                    out[k] = _schedule_one(work[k][0], machine, work[k][1], work[k][2], opts, simulate, bopts)
                     done += 1
                     note(f"scheduling segments: {done} of {len(work)} done ({jobs} processes)", done, len(work))
                     collect([f for f in inflight if f.done()])
@@ -453,26 +473,28 @@ def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate:
 
 
 def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunOptions,
-                 simulate: bool = False, timings: dict | None = None) -> tuple[list[Schedule], list | None]:
+                 simulate: bool = False, timings: dict | None = None, bopts: BlockOptions | None = None
+                 ) -> tuple[list[Schedule], list | None, list]:
     """Schedule every cutting segment on its own, from rest to rest; with ``simulate`` also
-    simulate each (the guarantee loop's first round). With ``opts.jobs`` > 1 the segments run
-    in that many worker processes; each segment is computed as it would be alone, so the
-    result does not depend on the number of workers."""
+    simulate each (the guarantee loop's first round), and with ``bopts`` plan its blocks (see
+    :func:`_schedule_one`; the third list). With ``opts.jobs`` > 1 the segments run in that
+    many processes; each segment is computed as it would be alone, so the result does not
+    depend on the number of processes."""
     work = [(sg, tp.feed_mm_min[sg.points][1:], tp.line[sg.points]) for sg in segs]
     jobs = min(max(1, int(opts.jobs)), len(work))
     if jobs <= 1:
         out = []
         for k, (sg, prog, lines) in enumerate(work):
             note(f"scheduling segment {k + 1} of {len(work)}", k, len(work))
-            out.append(_schedule_one(sg, machine, prog, lines, opts, simulate))
+            out.append(_schedule_one(sg, machine, prog, lines, opts, simulate, bopts))
     else:
         worker_env(jobs)
-        out = _schedule_parallel(work, machine, opts, simulate, jobs)
+        out = _schedule_parallel(work, machine, opts, simulate, jobs, bopts)
     if timings is not None:
-        timings["optimize"] = float(sum(t[0] for _, _, t in out))
-        timings["simulate"] = float(sum(t[1] for _, _, t in out))
-    scheds = [sc for sc, _, _ in out]
-    return scheds, ([sim for _, sim, _ in out] if simulate else None)
+        timings["optimize"] = float(sum(t[0] for _, _, t, _ in out))
+        timings["simulate"] = float(sum(t[1] for _, _, t, _ in out))
+    scheds = [sc for sc, _, _, _ in out]
+    return scheds, ([sim for _, sim, _, _ in out] if simulate else None), [p for *_, p in out]
 
 
 def _statement_events(tp: Toolpath, st_list) -> list[Event]:
@@ -573,34 +595,43 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     q_all = machine_axes_all(tp, machine, segs)
     clock = [("read_fit", time.perf_counter())]
     work_s: dict = {}
-    scheds, first_sims = schedule_all(tp, machine, segs, opts, simulate=opts.verify, timings=work_s)
+    prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
+    bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
+                         10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
+    scheds, first_sims, planned = schedule_all(tp, machine, segs, opts, simulate=opts.verify, timings=work_s,
+                                               bopts=bopts)
     if opts.verify:
         note(f"servo simulation and guarantee loop (up to {opts.verify_rounds} rounds)")
     verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm,
                                 first_sims=first_sims)
                       if opts.verify else (None, None))
+    # the blocks planned with the schedules hold where the guarantee loop left a segment as it
+    # was: the same feed, its predictions kept, the same simulation
+    kept = [p is not None and p[0] is sc.feed and "_predicted" in vars(sc)
+            and (sims is None or sims[k] is first_sims[k]) for k, (sc, p) in enumerate(zip(scheds, planned))]
     del first_sims  # (the guarantee loop's first round: replaced where a round changed a segment)
     for sc in scheds:
         if hasattr(sc, "release_law"):
             sc.release_law()
     clock.append(("schedule_verify", time.perf_counter()))
-    prec = opts.nc.axis_precision if opts.nc.axis_precision is not None else (4 if tp.units == "inch" else 3)
-    bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
-                         10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
     from .rotary import plan_rotary_blocks, rotary_report
 
     note("splitting blocks")
-    blocks = [(plan_rotary_blocks if getattr(sc, "rotary", False) else plan_blocks)(
-        sc, machine, tp.line[sg.points], bopts) for sc, sg in zip(scheds, segs)]
-    reports = [rotary_report(sc, bl, machine) if getattr(sc, "rotary", False) else block_report(sc, bl)
-               for sc, bl in zip(scheds, blocks)]
-    for rep, bl, sim in zip(reports, blocks, sims or [None] * len(blocks)):
-        # the simulation's own per-block maxima beside the model's (NaN: not verified)
-        pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
-        rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
+    blocks, reports = [], []
+    for k, (sc, sg) in enumerate(zip(scheds, segs)):
+        if kept[k]:
+            bl, rep = planned[k][1:]
+        elif getattr(sc, "rotary", False):
+            bl = plan_rotary_blocks(sc, machine, tp.line[sg.points], bopts)
+            rep = _with_sim_maxima(rotary_report(sc, bl, machine), bl, sims[k] if sims else None)
+        else:
+            bl = plan_blocks(sc, machine, tp.line[sg.points], bopts)
+            rep = _with_sim_maxima(block_report(sc, bl), bl, sims[k] if sims else None)
+        blocks.append(bl)
+        reports.append(rep)
     # the simulations' bins are all read: a long program's are hundreds of megabytes, and the
     # NC events and the written files come next
-    sims = sim = None
+    sims = planned = None
     flip_warnings = _flip_warnings(machine, segs, blocks)
     events, clamped = build_events(tp, machine, q_all, segs, blocks, tcp_out, inverse_time, opts)
     clock.append(("blocks", time.perf_counter()))
