@@ -98,10 +98,12 @@ def scale_table(sizes, shared: bool) -> None:
         for label, src, machine in cases:
             r = run_case(src, machine, d / "out")
             t = r["timings"]
-            guar = t["schedule_verify"] - t["optimize"] - t["simulate"]
+            # (blocks are planned with each segment's schedule: inside schedule_verify)
+            planned = t.get("plan_blocks", 0.0)
+            guar = t["schedule_verify"] - t["optimize"] - t["simulate"] - planned
             print(f"{label:34} {r['cl']:7d} {r['blocks']:7d} {r['wall_s']:7.1f} {r['wall_s'] / r['cl'] * 1e3:6.2f} "
                   f"{r['rss_mb']:7.0f} {r['import_s']:6.2f} {t['read_fit']:6.2f} {t['optimize']:7.1f} "
-                  f"{t['simulate']:6.1f} {guar:5.1f} {t['blocks']:6.1f} {r['write_s']:6.2f} {r['cycle_s']:8.2f} "
+                  f"{t['simulate']:6.1f} {guar:5.1f} {t['blocks'] + planned:6.1f} {r['write_s']:6.2f} {r['cycle_s']:8.2f} "
                   f"{r['sim_um']:7.2f} {r['sim_mrad']:8.3f} {r['rounds']!s:>6} {r['free']:6.1%}", flush=True)
     print()
 

@@ -406,7 +406,7 @@ def _schedule_one(sg: Segment, machine: Machine, prog: np.ndarray, lines: np.nda
         # loop leaves the segment as it was)
         bl = plan_blocks(sc, machine, lines, bopts)
         planned = (sc.feed, bl, _with_sim_maxima(block_report(sc, bl), bl, sim))
-    return sc, sim, (t1 - t0, t2 - t1), planned
+    return sc, sim, (t1 - t0, t2 - t1, time.perf_counter() - t2), planned
 
 
 def _with_sim_maxima(rep: dict, bl: SegmentBlocks, sim) -> dict:
@@ -493,6 +493,7 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunO
     if timings is not None:
         timings["optimize"] = float(sum(t[0] for _, _, t, _ in out))
         timings["simulate"] = float(sum(t[1] for _, _, t, _ in out))
+        timings["plan_blocks"] = float(sum(t[2] for _, _, t, _ in out))
     scheds = [sc for sc, _, _, _ in out]
     return scheds, ([sim for _, sim, _, _ in out] if simulate else None), [p for *_, p in out]
 
@@ -711,7 +712,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     summary["runtime_s"] = time.perf_counter() - t0
     marks = [("start", t0)] + clock + [("summary", time.perf_counter())]
     timings = {name: b - a for (_, a), (name, b) in zip(marks[:-1], marks[1:])}
-    # (with --jobs these two are the workers' seconds, summed)
+    # (with --jobs these three are the processes' seconds, summed)
     timings.update(work_s)
     return Result(tp, machine, segs, scheds, blocks, reports, events, summary, tcp_out, inverse_time, timings)
 
