@@ -422,19 +422,39 @@ def _with_sim_maxima(rep: dict, bl: SegmentBlocks, sim) -> dict:
 _AHEAD = 2
 
 
-def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate: bool, jobs: int,
-                       bopts: BlockOptions | None = None) -> list:
-    """:func:`_schedule_one` of every work item on ``jobs`` processes: ``jobs - 1`` workers and
-    this one. The workers take the longest segments first and this process the shortest
-    (it starts at once, while the workers still import), each worker holding up to _AHEAD."""
+def start_workers(jobs: int):
+    """The worker processes of ``--jobs`` (``jobs - 1`` of them; None for one job), started now:
+    they import feedopt while this process reads and fits the toolpath."""
+    if jobs <= 1:
+        return None
     import concurrent.futures as cf
     import multiprocessing
+
+    worker_env(jobs)
+    pool = cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn"))
+    for _ in range(jobs - 1):
+        pool.submit(_ready)  # (a pool starts its processes at its first task)
+    return pool
+
+
+def _ready() -> None:
+    """A worker's first task: none (importing this module is the point)."""
+
+
+def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate: bool, jobs: int,
+                       bopts: BlockOptions | None = None, pool=None) -> list:
+    """:func:`_schedule_one` of every work item on ``jobs`` processes: ``jobs - 1`` workers (of
+    ``pool``, or started here) and this one. The workers take the longest segments first and
+    this process the shortest (it starts at once, while the workers still import), each worker
+    holding up to _AHEAD."""
+    import concurrent.futures as cf
+    import contextlib
 
     order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
     todo = list(order)  # longest first: workers take from the front, this process from the back
     out = [None] * len(work)
     done = 0
-    with cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn")) as ex:
+    with (contextlib.nullcontext(pool) if pool is not None else start_workers(jobs)) as ex:
         inflight: dict = {}
 
         def top_up():
@@ -473,13 +493,13 @@ def _schedule_parallel(work: list, machine: Machine, opts: RunOptions, simulate:
 
 
 def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunOptions,
-                 simulate: bool = False, timings: dict | None = None, bopts: BlockOptions | None = None
-                 ) -> tuple[list[Schedule], list | None, list]:
+                 simulate: bool = False, timings: dict | None = None, bopts: BlockOptions | None = None,
+                 pool=None) -> tuple[list[Schedule], list | None, list]:
     """Schedule every cutting segment on its own, from rest to rest; with ``simulate`` also
     simulate each (the guarantee loop's first round), and with ``bopts`` plan its blocks (see
     :func:`_schedule_one`; the third list). With ``opts.jobs`` > 1 the segments run in that
     many processes; each segment is computed as it would be alone, so the result does not
-    depend on the number of processes."""
+    depend on the number of processes (``pool``: workers already started, :func:`start_workers`)."""
     work = [(sg, tp.feed_mm_min[sg.points][1:], tp.line[sg.points]) for sg in segs]
     jobs = min(max(1, int(opts.jobs)), len(work))
     if jobs <= 1:
@@ -489,7 +509,7 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list[Segment], opts: RunO
             out.append(_schedule_one(sg, machine, prog, lines, opts, simulate, bopts))
     else:
         worker_env(jobs)
-        out = _schedule_parallel(work, machine, opts, simulate, jobs, bopts)
+        out = _schedule_parallel(work, machine, opts, simulate, jobs, bopts, pool)
     if timings is not None:
         timings["optimize"] = float(sum(t[0] for _, _, t, _ in out))
         timings["simulate"] = float(sum(t[1] for _, _, t, _ in out))
@@ -584,6 +604,15 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                        initial_motion=opts.initial_motion)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
+    pool = start_workers(int(opts.jobs))
+    try:
+        return _compute(t0, tp, machine, opts, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _compute(t0: float, tp: Toolpath, machine: Machine, opts: RunOptions, pool) -> Result:
     note(f"fitting splines to {len(tp)} points")
     segs = fit_segments(tp, machine, smoothing_mm=opts.smoothing_mm,
                         corner_angle_deg=opts.corner_angle_deg)
@@ -600,7 +629,7 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
     bopts = BlockOptions(opts.feed_tolerance, opts.chord_tolerance_mm, opts.min_block_time_s, tcp_out,
                          10.0 ** -prec * (25.4 if tp.units == "inch" else 1.0))
     scheds, first_sims, planned = schedule_all(tp, machine, segs, opts, simulate=opts.verify, timings=work_s,
-                                               bopts=bopts)
+                                               bopts=bopts, pool=pool)
     if opts.verify:
         note(f"servo simulation and guarantee loop (up to {opts.verify_rounds} rounds)")
     verified, sims = (guarantee(machine, scheds, opts.verify_rounds, opts.end_overshoot_limit_mm,
