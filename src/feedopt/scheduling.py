@@ -1,0 +1,180 @@
+"""Every segment of a program scheduled on its own, from rest to rest: optimised, first
+simulated and blocked, in this process and, with ``--jobs``, in worker processes beside it.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
+from .machine import Machine
+from .progress import note
+from .schedule import Schedule, schedule_segment
+from .toolpath import Toolpath
+from .verify import block_maxima
+
+# (``opts`` is a pipeline.RunOptions and ``sg`` a pipeline.Segment: the pipeline imports this
+# module, which reads their fields alone)
+
+
+def worker_env(jobs: int) -> None:
+    """One BLAS thread per worker process when there are several: the workers already fill the
+    cores, and BLAS threads on top of them only contend (a worker reads this when it starts)."""
+    import os
+
+    if jobs > 1:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
+def _schedule_one(sg, machine: Machine, prog: np.ndarray, lines: np.ndarray, opts,
+                  simulate: bool = False, bopts: BlockOptions | None = None):
+    """One segment's schedule (and, with ``simulate``, its first simulation): the unit of work
+    of ``--jobs``, a plain function of picklable arguments. Also returns the seconds each
+    part took, and with ``bopts`` the segment's blocks and their report as planned for this
+    feed and simulation (None for an orientation-only move): ``(feed, blocks, report)``."""
+    t0 = time.perf_counter()
+    if getattr(sg, "rotary", False):
+        from .rotary import schedule_rotary
+
+        sc = schedule_rotary(sg, machine)
+    else:
+        def line_of(s):
+            k = int(np.clip(np.searchsorted(sg.path.s_cl_mm, s), 0, lines.size - 1))
+            return int(lines[k])
+
+        sc = schedule_segment(sg, machine, prog, optimized=opts.schedule == "optimized",
+                              spacing_mm=opts.knot_spacing_mm, use_programmed=not opts.ignore_programmed_feed,
+                              line_of=line_of)
+    if getattr(sc, "problem", None) is not None:
+        # (the verification and the block reports both read them: made where the schedule is)
+        sc.predictions()
+        # what they read besides is the grid alone: a long segment's geometry is made again
+        # only if a round of the guarantee loop repairs the segment
+        sc.problem.compact()
+    t1 = time.perf_counter()
+    sim = None
+    if simulate:
+        from .verify import simulate_schedule
+
+        sim = simulate_schedule(machine, sc)
+        if hasattr(sc, "release_law"):
+            sc.release_law()  # (not worth its bytes through a pipe, nor its memory until asked for)
+    t2 = time.perf_counter()
+    planned = None
+    if bopts is not None and not getattr(sc, "rotary", False):
+        # (the blocks too are the segment's alone: planned where it is, kept where the guarantee
+        # loop leaves the segment as it was)
+        bl = plan_blocks(sc, machine, lines, bopts)
+        planned = (sc.feed, bl, _with_sim_maxima(block_report(sc, bl), bl, sim))
+    return sc, sim, (t1 - t0, t2 - t1, time.perf_counter() - t2), planned
+
+
+def _with_sim_maxima(rep: dict, bl: SegmentBlocks, sim) -> dict:
+    """A block report with the simulation's own per-block maxima beside the model's (NaN: not
+    verified)."""
+    pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
+    rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
+    return rep
+
+
+#: segments a worker process holds: the one it runs and one waiting (so that it does not idle
+#: while this process, which runs segments too, is busy with one)
+_AHEAD = 2
+
+
+def start_workers(jobs: int):
+    """The worker processes of ``--jobs`` (``jobs - 1`` of them; None for one job), started now:
+    they import feedopt while this process reads and fits the toolpath."""
+    if jobs <= 1:
+        return None
+    import concurrent.futures as cf
+    import multiprocessing
+
+    worker_env(jobs)
+    pool = cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn"))
+    for _ in range(jobs - 1):
+        pool.submit(_ready)  # (a pool starts its processes at its first task)
+    return pool
+
+
+def _ready() -> None:
+    """A worker's first task: none (importing this module is the point)."""
+
+
+def _schedule_parallel(work: list, machine: Machine, opts, simulate: bool, jobs: int,
+                       bopts: BlockOptions | None = None, pool=None) -> list:
+    """:func:`_schedule_one` of every work item on ``jobs`` processes: ``jobs - 1`` workers (of
+    ``pool``, or started here) and this one. The workers take the longest segments first and
+    this process the shortest (it starts at once, while the workers still import), each worker
+    holding up to _AHEAD."""
+    import concurrent.futures as cf
+    import contextlib
+
+    order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
+    todo = list(order)  # longest first: workers take from the front, this process from the back
+    out = [None] * len(work)
+    done = 0
+    with (contextlib.nullcontext(pool) if pool is not None else start_workers(jobs)) as ex:
+        inflight: dict = {}
+
+        def top_up():
+            # a segment waiting behind a worker's is one this process could have begun: only
+            # while more segments are left than workers does each worker hold one in waiting
+            while todo and len(inflight) < (jobs - 1) * (_AHEAD if len(todo) > jobs - 1 else 1):
+                k = todo.pop(0)
+                inflight[ex.submit(_schedule_one, work[k][0], machine, work[k][1], work[k][2], opts, simulate,
+                                   bopts)] = k
+
+        def collect(futures):
+            nonlocal done
+            for f in futures:
+                out[inflight.pop(f)] = f.result()
+                done += 1
+                note(f"scheduling segments: {done} of {len(work)} done ({jobs} processes)", done, len(work))
+
+        note(f"scheduling segment 1 of {len(work)} ({jobs} processes)", 0, len(work))
+        try:
+            top_up()
+            while todo or inflight:
+                if todo:
+                    k = todo.pop()
+                    out[k] = _schedule_one(work[k][0], machine, work[k][1], work[k][2], opts, simulate, bopts)
+                    done += 1
+                    note(f"scheduling segments: {done} of {len(work)} done ({jobs} processes)", done, len(work))
+                    collect([f for f in inflight if f.done()])
+                else:
+                    collect(cf.wait(inflight, return_when=cf.FIRST_COMPLETED).done)
+                top_up()
+        except BaseException:
+            for f in inflight:
+                f.cancel()
+            raise
+    return out
+
+
+def schedule_all(tp: Toolpath, machine: Machine, segs: list, opts,
+                 simulate: bool = False, timings: dict | None = None, bopts: BlockOptions | None = None,
+                 pool=None) -> tuple[list[Schedule], list | None, list]:
+    """Schedule every cutting segment on its own, from rest to rest; with ``simulate`` also
+    simulate each (the guarantee loop's first round), and with ``bopts`` plan its blocks (see
+    :func:`_schedule_one`; the third list). With ``opts.jobs`` > 1 the segments run in that
+    many processes; each segment is computed as it would be alone, so the result does not
+    depend on the number of processes (``pool``: workers already started, :func:`start_workers`)."""
+    work = [(sg, tp.feed_mm_min[sg.points][1:], tp.line[sg.points]) for sg in segs]
+    jobs = min(max(1, int(opts.jobs)), len(work))
+    if jobs <= 1:
+        out = []
+        for k, (sg, prog, lines) in enumerate(work):
+            note(f"scheduling segment {k + 1} of {len(work)}", k, len(work))
+            out.append(_schedule_one(sg, machine, prog, lines, opts, simulate, bopts))
+    else:
+        worker_env(jobs)
+        out = _schedule_parallel(work, machine, opts, simulate, jobs, bopts, pool)
+    if timings is not None:
+        timings["optimize"] = float(sum(t[0] for _, _, t, _ in out))
+        timings["simulate"] = float(sum(t[1] for _, _, t, _ in out))
+        timings["plan_blocks"] = float(sum(t[2] for _, _, t, _ in out))
+    scheds = [sc for sc, _, _, _ in out]
+    return scheds, ([sim for _, sim, _, _ in out] if simulate else None), [p for *_, p in out]
