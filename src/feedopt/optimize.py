@@ -85,7 +85,7 @@ class Problem:
         lean = self.geom
         if not isinstance(lean, _LeanGrid):
             return
-        full = setup(*self.setup_args, self.extra_s).geom
+        full = rebuilt(self).geom
         self.geom = replace(full, scale_position=lean.scale_position, scale_orientation=lean.scale_orientation,
                             scale_drive=lean.scale_drive)
 

@@ -16,10 +16,10 @@ from . import __version__
 from .progress import note
 from .errors import InputError
 from .io import read_toolpath
-from .blocks import BlockOptions, SegmentBlocks, block_report, plan_blocks
+from .blocks import BlockOptions, SegmentBlocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
-from .scheduling import _with_sim_maxima, schedule_all, start_workers
+from .scheduling import schedule_all, segment_blocks, start_workers
 from .verify import block_maxima, guarantee
 from .kinematics import axes_jet, plan_branches
 from .machine import Machine, load_machine, with_contour_model, with_tracking_model
@@ -482,19 +482,11 @@ def _compute(t0: float, tp: Toolpath, machine: Machine, opts: RunOptions, pool) 
         if hasattr(sc, "release_law"):
             sc.release_law()
     clock.append(("schedule_verify", time.perf_counter()))
-    from .rotary import plan_rotary_blocks, rotary_report
-
     note("splitting blocks")
     blocks, reports = [], []
     for k, (sc, sg) in enumerate(zip(scheds, segs)):
-        if kept[k]:
-            bl, rep = planned[k][1:]
-        elif getattr(sc, "rotary", False):
-            bl = plan_rotary_blocks(sc, machine, tp.line[sg.points], bopts)
-            rep = _with_sim_maxima(rotary_report(sc, bl, machine), bl, sims[k] if sims else None)
-        else:
-            bl = plan_blocks(sc, machine, tp.line[sg.points], bopts)
-            rep = _with_sim_maxima(block_report(sc, bl), bl, sims[k] if sims else None)
+        bl, rep = planned[k][1:] if kept[k] else segment_blocks(sc, machine, tp.line[sg.points], bopts,
+                                                                sims[k] if sims else None)
         blocks.append(bl)
         reports.append(rep)
     # the simulations' bins are all read: a long program's are hundreds of megabytes, and the

@@ -66,17 +66,25 @@ def _schedule_one(sg, machine: Machine, prog: np.ndarray, lines: np.ndarray, opt
     if bopts is not None and not getattr(sc, "rotary", False):
         # (the blocks too are the segment's alone: planned where it is, kept where the guarantee
         # loop leaves the segment as it was)
-        bl = plan_blocks(sc, machine, lines, bopts)
-        planned = (sc.feed, bl, _with_sim_maxima(block_report(sc, bl), bl, sim))
+        planned = (sc.feed, *segment_blocks(sc, machine, lines, bopts, sim))
     return sc, sim, (t1 - t0, t2 - t1, time.perf_counter() - t2), planned
 
 
-def _with_sim_maxima(rep: dict, bl: SegmentBlocks, sim) -> dict:
-    """A block report with the simulation's own per-block maxima beside the model's (NaN: not
-    verified)."""
+def segment_blocks(sc, machine: Machine, lines: np.ndarray, bopts: BlockOptions, sim=None
+                   ) -> tuple[SegmentBlocks, dict]:
+    """A schedule's NC blocks and their report (an orientation-only move's too), with the
+    simulation's own per-block maxima beside the model's (NaN: not verified)."""
+    if getattr(sc, "rotary", False):
+        from .rotary import plan_rotary_blocks, rotary_report
+
+        bl = plan_rotary_blocks(sc, machine, lines, bopts)
+        rep = rotary_report(sc, bl, machine)
+    else:
+        bl = plan_blocks(sc, machine, lines, bopts)
+        rep = block_report(sc, bl)
     pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
     rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
-    return rep
+    return bl, rep
 
 
 #: segments a worker process holds: the one it runs and one waiting (so that it does not idle

@@ -618,11 +618,10 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             parts["drive"][bins_m] = pool_max(worst, B)
             parts["drive_s"][bins_m] = s_c[:mb][::B]
             carry = (qm[-3:], qm_lo[-3:])
-    cat = parts
-    return Simulation(cat["t"], cat["s_cmd"], cat["s_ref"], cat["pos"], cat["ori"], cat["over"], drive_axis,
+    return Simulation(parts["t"], parts["s_cmd"], parts["s_ref"], parts["pos"], parts["ori"], parts["over"], drive_axis,
                       np.vstack(kept_cmd) if keep_samples else None,
                       np.vstack(kept_act) if keep_samples else None,
-                      cat["drive_s"], cat["drive"], cat["ori_over"], axis_bins, B, n)
+                      parts["drive_s"], parts["drive"], parts["ori_over"], axis_bins, B, n)
 
 
 def pooled(t, s_cmd, s_ref, contour, ori, overshoot, ori_over, q_cmd, q_act, machine: Machine, n_motion: int,

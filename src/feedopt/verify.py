@@ -72,11 +72,6 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = np.where(np.isfinite(cap) & (cap > 0), f[pre:] / cap, 0.0)
             put("programmed_feed", bins, pool_max(r, B))
-    if not largest:
-        for kind in ("velocity", "acceleration", "jerk"):
-            out.setdefault(f"tangential.{kind}", np.zeros(nb))
-        if feed_cap is not None:
-            out.setdefault("programmed_feed", np.zeros(nb))
     put("contour_position", *whole(sim.contour_mm / machine.contour_position_mm))
     if np.isfinite(machine.contour_orientation_rad):
         put("contour_orientation", *whole(sim.orientation_rad / machine.contour_orientation_rad))
@@ -377,9 +372,9 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
         if ver.summary["ok"] and (best is None or T < best[0]):
             best = (T, _snapshot(scheds), ver)
             at_best = True
-    if best is not None and not at_best:
-        _restore_snapshot(scheds, best[1])
     if best is not None:
+        if not at_best:
+            _restore_snapshot(scheds, best[1])
         ver = best[2]
     out = dict(ver.summary)
     out.update(rounds=rounds, tightened=tightened, relaxed=relaxed, first_simulation_ok=first_ok,
