@@ -73,6 +73,26 @@ def test_closest_points_on_a_circle():
     assert np.abs(s - 10 * ang).max() < 1e-6
 
 
+def test_closest_points_from_a_neighbours_point_on_a_circle():
+    # the samples near a chunk's largest error start Newton's method from their bin's probe
+    # (its closest point moved along as the command moved): two steps reach the analytic point
+    from feedopt.simulate import _closest_points, _Reference
+
+    path = fit_path(np.c_[10 * np.cos(np.linspace(0, 3, 200)), 10 * np.sin(np.linspace(0, 3, 200)), np.zeros(200)],
+                    tol_mm=None)
+    ref = _Reference(path, 0.0, path.length_mm, five_axis=False)
+    rng = np.random.default_rng(1)
+    ang = rng.uniform(0.2, 2.8, 500)
+    rad = 10 + rng.uniform(-0.05, 0.05, 500)
+    X = np.c_[rad * np.cos(ang), rad * np.sin(ang), np.zeros(500)]
+    # a neighbour 0.2 ms away at 100 mm/s lies 20 um further along
+    start = 10 * ang + rng.uniform(-0.02, 0.02, 500)
+    s = _closest_points(ref, X, 10 * ang, np.full(500, 0.5), start=start)
+    scanned = _closest_points(ref, X, 10 * ang, np.full(500, 0.5))
+    assert np.abs(s - 10 * ang).max() < 1e-6
+    assert np.abs(s - scanned).max() < 1e-9
+
+
 def test_guarantee_loop_tightens_an_optimistic_model():
     # the optimizer believes a third of the true tracking coefficients; the loops stay true
     from feedopt.refine import optimize_segment

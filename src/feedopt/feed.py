@@ -317,11 +317,17 @@ def _hermite_basis(x: np.ndarray, xq: np.ndarray, xq_lo: np.ndarray | None = Non
             -4 * u3 + 7 * u4 - 3 * u5, 10 * u3 - 15 * u4 + 6 * u5)
 
 
+def _columns(y: np.ndarray, basis: tuple) -> tuple:
+    """The basis of :func:`_hermite_basis` shaped to weigh every column of y (m, k) at once."""
+    return basis if y.ndim == 1 else (basis[0],) + tuple(b[:, None] for b in basis[1:])
+
+
 def quintic_hermite(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.ndarray,
                     xq: np.ndarray, xq_lo: np.ndarray | None = None) -> np.ndarray:
     """Evaluate the C2 quintic Hermite interpolant of (y, y', y'') at the nodes x, at xq
-    (plus ``xq_lo``, what xq lost to rounding: added after the exact xq - x[i])."""
-    i, h, h0, h1, h2, h3, h4, h5 = _hermite_basis(x, xq, xq_lo)
+    (plus ``xq_lo``, what xq lost to rounding: added after the exact xq - x[i]); y, y', y''
+    (m,) or (m, k), k signals on the same nodes."""
+    i, h, h0, h1, h2, h3, h4, h5 = _columns(y, _hermite_basis(x, xq, xq_lo))
     return (h0 * y[i] + h1 * h * dy[i] + h2 * h * h * d2y[i]
             + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1] + h5 * y[i + 1])
 
@@ -330,7 +336,7 @@ def quintic_hermite_split(x: np.ndarray, y: np.ndarray, dy: np.ndarray, d2y: np.
                           xq: np.ndarray, xq_lo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`quintic_hermite` as a float and what it loses to rounding (hi + lo): the value
     is y[i] plus small terms (h0 = 1 - h5), summed exactly onto y[i] (two-sum)."""
-    i, h, _, h1, h2, h3, h4, h5 = _hermite_basis(x, xq, xq_lo)
+    i, h, _, h1, h2, h3, h4, h5 = _columns(y, _hermite_basis(x, xq, xq_lo))
     a = y[i]
     d = (h5 * (y[i + 1] - y[i]) + h1 * h * dy[i] + h2 * h * h * d2y[i]
          + h3 * h * h * d2y[i + 1] + h4 * h * dy[i + 1])

@@ -244,9 +244,14 @@ class _Hermite:
     def __call__(self, xq: np.ndarray, first3: bool = False) -> np.ndarray:
         x = self.x
         i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
-        u = ((xq - x[i]) / (x[i + 1] - x[i]))[:, None]
-        c = (self.values if first3 else self.c)[i]
-        return ((c[:, 3] * u + c[:, 2]) * u + c[:, 1]) * u + c[:, 0]
+        u = (xq - x[i]) / (x[i + 1] - x[i])
+        U = np.empty((u.size, 4))
+        U[:, 0], U[:, 1] = 1.0, u
+        U[:, 2] = u * u
+        U[:, 3] = U[:, 2] * u
+        # (one contraction over the gathered coefficients: Horner's rule on their strided
+        # columns takes five times as long)
+        return np.einsum("nk,nkc->nc", U, (self.values if first3 else self.c)[i])
 
 
 class _Reference:
@@ -290,11 +295,15 @@ def _local_closest(f0, x: np.ndarray, seed: np.ndarray, radius: np.ndarray, lo: 
     return cand[np.arange(seed.size), k]
 
 
-def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Arc length of the closest reference point to every row of X, near ``seed``."""
-    s = _local_closest(ref.P, X, seed, radius, ref.lo, ref.hi)
-    # (quadratic convergence from a seed within a tracking error: three steps reach round-off)
-    for _ in range(3):
+def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray,
+                    start: np.ndarray | None = None) -> np.ndarray:
+    """Arc length of the closest reference point to every row of X, near ``seed`` (from
+    _SEEDS candidates), or Newton's method from ``start`` alone where that is a neighbouring
+    sample's closest point."""
+    s = _local_closest(ref.P, X, seed, radius, ref.lo, ref.hi) if start is None else np.clip(start, ref.lo, ref.hi)
+    # (quadratic convergence from a seed within a tracking error: three steps reach round-off;
+    # from a neighbour's closest point, a few um off, two)
+    for _ in range(3 if start is None else 2):
         P, P1, P2 = ref.split(ref.P(s))
         d = X - P
         num = np.einsum("ij,ij->i", d, P1)
@@ -438,12 +447,10 @@ class _AxesTable:
             self._build(start, min(n - 1, max(i1, start + self.PIECE_ROWS)))
             pc = self.piece
         _, _, st, qj = pc
+        # (every axis at once: one search of the table and one set of weights)
         if split:
-            parts = [quintic_hermite_split(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s, s_lo)
-                     for k in range(qj.shape[-1])]
-            return np.column_stack([p[0] for p in parts]), np.column_stack([p[1] for p in parts])
-        return np.column_stack([quintic_hermite(st, qj[0][:, k], qj[1][:, k], qj[2][:, k], s, s_lo)
-                                for k in range(qj.shape[-1])])
+            return quintic_hermite_split(st, qj[0], qj[1], qj[2], s, s_lo)
+        return quintic_hermite(st, qj[0], qj[1], qj[2], s, s_lo)
 
 
 def table_points(path: PathSpline, c_start=None, per_mm: float = 50.0) -> np.ndarray:
@@ -459,7 +466,36 @@ def table_points(path: PathSpline, c_start=None, per_mm: float = 50.0) -> np.nda
     return s_tab
 
 
-def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX) -> list[np.ndarray]:
+class _Poses:
+    """Actual and commanded tool poses of a chunk's samples, by forward kinematics of the
+    samples asked for alone, the probes' (which both error kinds measure) kept.
+    ``at(i)`` is (P_act, O_act, P_cmd, O_cmd, r_pos): r_pos the closest point's search
+    radius along the path, four times the tooltip's tracking error (plus 1 um)."""
+
+    def __init__(self, kin, q_act: np.ndarray, q_cmd: np.ndarray, probes: np.ndarray):
+        self.kin, self.q_act, self.q_cmd = kin, q_act, q_cmd
+        self.probes = probes
+        self.at_probes = self._at(probes)
+
+    def _at(self, i: np.ndarray) -> tuple:
+        P_act, O_act = self.kin.forward(self.q_act[i])
+        P_cmd, O_cmd = self.kin.forward(self.q_cmd[i])
+        return P_act, O_act, P_cmd, O_cmd, 4.0 * np.linalg.norm(P_act - P_cmd, axis=1) + 1e-3
+
+    def at(self, i: np.ndarray) -> tuple:
+        return self.at_probes if i is self.probes else self._at(i)
+
+
+def _probes(n: int, B: int) -> np.ndarray:
+    """The samples :func:`_by_bins` measures first: every bin's middle one (all of them for
+    bins of one sample or a chunk of under two bins)."""
+    if B <= 1 or n < 2 * B:
+        return np.arange(n)
+    return np.minimum(np.arange(0, n, B) + B // 2, n - 1)
+
+
+def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.ndarray | None = None
+             ) -> list[np.ndarray]:
     """``errors(idx)`` (a tuple of arrays, the first the error itself) at every one of n samples,
     measured at the middle sample of each bin of B, and at every sample of the bins whose
     probe comes within ``near`` of the largest probe: each bin holds its probe's values, the
@@ -469,9 +505,9 @@ def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX) -> list[np.nd
     tens of Hz at most), so a bin's maximum is its middle sample's to a few parts in 10^4
     near a peak, and the largest error of the chunk is found exactly.
     """
+    probe = _probes(n, B) if probes is None else probes
     if B <= 1 or n < 2 * B:
-        return list(errors(np.arange(n)))
-    probe = np.minimum(np.arange(0, n, B) + B // 2, n - 1)
+        return list(errors(probe))
     vals = errors(probe)
     out = [np.repeat(v, B, axis=0)[:n] for v in vals]
     key = vals[0]
@@ -550,21 +586,32 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         if keep_samples:
             kept_cmd.append(q_cmd)
             kept_act.append(q_act)
-        P_act, O_act = kin.forward(q_act)
-        P_cmd, O_cmd = kin.forward(q_cmd)
-        # the closest reference point lies within the tracking error of the commanded one,
-        # in space; along the path a few times that, as long as the path does not fold back
-        lag = np.linalg.norm(P_act - P_cmd, axis=1)
-        r_pos = 4.0 * lag + 1e-3
-        reach = float(r_pos.max()) + _ORI_REACH_MM
+        # The tool poses only where the errors are measured (the bins' probes and the samples
+        # near the largest): forward kinematics at every sample cost a sixth of a simulation.
+        # The closest reference point lies within the tracking error of the commanded one,
+        # in space; along the path a few times that, as long as the path does not fold back.
+        probes = _probes(b - a, B if probe else 1)
+        poses = _Poses(kin, q_act, q_cmd, probes)
+        reach = float(poses.at_probes[4].max()) + _ORI_REACH_MM
         ref = _Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
                          extra_s=extra)
 
+        probe_s = []
+
         def position_errors(i):
-            s_ref = _closest_points(ref, P_act[i], s_c[i], r_pos[i])
+            P_act, _, _, _, r_pos = poses.at(i)
+            start = None
+            if i is not probes and probe_s:
+                # the samples near the largest error continue from their bin's probe: its
+                # closest point, moved along as the command moved (0.2 ms away at most)
+                k = np.minimum(i // B, probes.size - 1)
+                start = probe_s[0][k] + (s_c[i] - s_c[probes[k]])
+            s_ref = _closest_points(ref, P_act, s_c[i], r_pos, start)
+            if i is probes:
+                probe_s.append(s_ref)
             P_ref, T_ref, _ = ref.split(ref.P(s_ref))
             T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
-            dev = P_act[i] - P_ref
+            dev = P_act - P_ref
             along = np.einsum("ij,ij->i", dev, T_ref)
             at_end = (s_ref <= 0.0) | (s_ref >= L)
             normal = dev - along[:, None] * T_ref
@@ -574,15 +621,16 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         def orientation_errors(i):
             # the tool axis lags by about its angle over its turn rate along the path; where
             # it barely turns, any point nearby is about as close
-            ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act[i], O_cmd[i]), -1.0, 1.0))
+            _, O_act, _, O_cmd, r_pos = poses.at(i)
+            ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act, O_cmd), -1.0, 1.0))
             rate = np.linalg.norm(ref.O(s_c[i])[:, 3:6], axis=1)
-            r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos[i] + _ORI_REACH_MM)
-            ang, s_o, turn = _closest_orientation(ref, O_act[i], s_c[i], r_ori)
-            return _split_orientation_ends(ref, O_act[i], ang, s_o, turn, L)
+            r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos + _ORI_REACH_MM)
+            ang, s_o, turn = _closest_orientation(ref, O_act, s_c[i], r_ori)
+            return _split_orientation_ends(ref, O_act, ang, s_o, turn, L)
 
-        contour, s_ref, overshoot = _by_bins(b - a, B if probe else 1, position_errors)
+        contour, s_ref, overshoot = _by_bins(b - a, B if probe else 1, position_errors, probes=probes)
         if kin.five_axis:
-            ori, ori_over = _by_bins(b - a, B if probe else 1, orientation_errors)
+            ori, ori_over = _by_bins(b - a, B if probe else 1, orientation_errors, probes=probes)
         else:
             ori = ori_over = np.zeros(b - a)
         k = pool_argmax(contour, B)
