@@ -346,3 +346,28 @@ def test_a_compacted_problem_makes_its_geometry_again_when_asked():
     assert isinstance(prob.geom, GridGeometry) and prob.geom.scale_position is scale
     halved = prob.pointwise_worst(coef)
     assert np.all(halved >= worst) and halved.max() > worst.max()
+
+
+def test_lifted_start_is_feasible_faster_and_leads_the_slp_to_the_same_time():
+    # the feasible start runs most of the blade at half its ratio budget; the lift raises it
+    # towards LIFT_TARGET, feasible on the grid and on a grid ten times finer, and the SLP
+    # from it ends where the SLP from the start does, in fewer LPs
+    from feedopt import optimize as opt
+    from feedopt.io.csv import read_csv
+    from feedopt.machine import load_machine
+    from feedopt.pipeline import fit_segments
+
+    m = load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml")
+    seg = fit_segments(read_csv(ROOT / "samples" / "ac5_blade.csv"), m)[0]
+    prob = opt.setup(seg.path, m, np.inf, None, seg.c_start, False)
+    start = opt.initial_feed(prob)
+    up = opt.lift(prob, start)
+    assert prob.time(up)[0] < 0.7 * prob.time(start)[0]
+    assert prob.max_ratio(up) <= 1.0 and _dense_worst(prob, up) <= 1.0
+    assert np.median(prob.pointwise_worst(up)) >= 0.7 > np.median(prob.pointwise_worst(start))
+    a = opt.solve(prob, start, sweeps=1)
+    lp_start = prob.stats["lp"]
+    b = opt.solve(prob, up, sweeps=1)
+    assert prob.stats["lp"] - lp_start < lp_start
+    assert prob.time(b)[0] == pytest.approx(prob.time(a)[0], rel=1e-3)
+    assert prob.max_ratio(b) <= 1.0

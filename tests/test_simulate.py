@@ -222,9 +222,13 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
     ori_all, _ = closest_orientation(path, O_act, split_ends=True)
     assert one.orientation_rad.max() == pytest.approx(ori_all.max(), rel=1e-3)
     # drive ratios by differences of the kept commands (floats: the ratios also count what
-    # rounding took from them, a few 1e-16 rad, 1e-7 of the jerk at 10 kHz)
-    jerk = np.abs(np.diff(one.q_cmd[: law.t_s.size - 1], 3, axis=0)) / m.servo_period_s ** 3
-    assert one.drive_ratio["jerk"] == pytest.approx((jerk / m.limit_array("jmax")).max(axis=0), rel=1e-6)
+    # rounding took from them, half an ulp of each command; a third difference weighs four
+    # commands by 1, 3, 3, 1, so the kept commands' jerk is off by up to 4 ulp / dt^3)
+    q_kept = one.q_cmd[: law.t_s.size - 1]
+    jmax = m.limit_array("jmax")
+    jerk = np.abs(np.diff(q_kept, 3, axis=0)) / m.servo_period_s ** 3
+    rounding = 4 * np.spacing(np.abs(q_kept).max(axis=0)) / m.servo_period_s ** 3 / jmax
+    assert np.all(np.abs(one.drive_ratio["jerk"] - (jerk / jmax).max(axis=0)) <= rounding)
     assert one.axis_ratio["jerk"].max() == pytest.approx(max(one.drive_ratio["jerk"]), rel=1e-12)
     # a bin holds B samples: the bins' maxima are the samples' maxima
     assert one.contour_mm.size == -(-one.n_samples // B)

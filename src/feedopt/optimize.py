@@ -36,6 +36,9 @@ POLISH_TOL = 1e-6
 RESPONSE_MARGIN = 0.005
 #: grid points whose ratios (with their partials) are evaluated at once along a whole segment
 POINT_CHUNK = 32768
+#: the feasible start is lifted (:func:`lift`) until its ratios near this share of their
+#: limits, in at most LIFT_ROUNDS rounds of at most LIFT_MAX_STEP in h each
+LIFT_TARGET, LIFT_ROUNDS, LIFT_MAX_STEP = 0.85, 8, 2.0
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -410,11 +413,58 @@ def initial_feed(prob: Problem, rounds: int = 16) -> np.ndarray:
             return coef
         # every ratio grows at least like f^2 away from pure velocity limits: f / sqrt(r)
         fac = np.where(worst > 1.0, 0.95 / np.sqrt(np.maximum(worst, 1.0)), 1.0)
-        padded = np.pad(fac, span, mode="edge")
-        fac = np.minimum.reduce([padded[i: i + fac.size] for i in range(2 * span + 1)])
-        cap = cap * fac
+        cap = cap * _spread_min(fac, span)
     r = prob.max_ratio(coef)
     return coef * (r ** -1.5 * 0.999 if r > 1.0 else 1.0)
+
+
+def _spread_min(values: np.ndarray, span: int) -> np.ndarray:
+    """The least value within ``span`` grid points of each point."""
+    padded = np.pad(values, span, mode="edge")
+    return np.minimum.reduce([padded[i: i + values.size] for i in range(2 * span + 1)])
+
+
+def lift(prob: Problem, coef: np.ndarray, target: float = LIFT_TARGET, rounds: int = LIFT_ROUNDS,
+         max_step: float = LIFT_MAX_STEP) -> np.ndarray:
+    r"""The feasible start raised where it runs far below every limit (feasible still).
+
+    The start spends half of each acceleration and jerk budget on the feed's changes and
+    holds the contour error to half its limit, so most of it runs at some 60% of the feed the
+    optimizer ends at, and the first LPs of every window spend their trust region climbing.
+    Along a ray of control points every ratio grows like :math:`h^{2d/3}` for a limit on the
+    d-th derivative, at most like :math:`h^2` (the jerk), so the feed is raised by
+
+    .. math::
+
+        h \leftarrow h \cdot \min_{|j - i| \le w} \left(rac{
+ho}{r_j}
+ight)^{1/2}, \qquad
+        	ext{at least 1 and at most } c,
+
+    with r the largest ratio at each grid point, ρ = ``target``, w a knot span's grid points
+    and c = ``max_step``, and this repeated: the SLP still has room below the limits to give
+    the feed its shape. A round that breaks a limit after all (the feed-change terms, the
+    loops' memory) is taken back, and the target lowered around the break.
+    """
+    best, r_best = coef, prob.pointwise_worst(coef)
+    if r_best.max() > 1.0:
+        return coef
+    goal = np.full(r_best.shape, float(target))
+    r = r_best
+    for _ in range(rounds):
+        fac = _spread_min(np.clip((goal / np.maximum(r, 1e-6)) ** 0.5, 1.0, max_step), GRID_PER_SPAN)
+        if fac.max() < 1.01:
+            break
+        trial = best * _support_min(prob, fac)
+        trial[0] = trial[-1] = 0.0
+        r = prob.pointwise_worst(trial)
+        if r.max() > 1.0:
+            broke = _spread_min(np.where(r > 1.0, 0.0, 1.0), 3 * GRID_PER_SPAN) == 0.0
+            goal[broke] *= 0.8
+            r = r_best
+        else:
+            best, r_best = trial, r
+    return best
 
 
 # -- sequential linear programming -------------------------------------------------------------
@@ -543,8 +593,8 @@ class _Window:
         T = float(self.qw @ h ** (-2 / 3))
         gq = self.qw * (-2 / 3) * h ** (-5 / 3)
         cols = self.qstart[:, None] + np.arange(FEED_DEGREE + 1)
-        grad = np.zeros(self.prob.n_coef)
-        np.add.at(grad, cols, self.qband * gq[:, None])
+        # (bincount sums in the order add.at does, at a fraction of its cost)
+        grad = np.bincount(cols.ravel(), weights=(self.qband * gq[:, None]).ravel(), minlength=self.prob.n_coef)
         return T, grad[self.lo:self.hi]
 
     def rows(self, rs, threshold, forced):

@@ -14,7 +14,7 @@ from .feed import FEED_DEGREE, FeedSpline, basis_matrices
 from .geometry import grid_geometry
 from .knots import split_by_time
 from .machine import Machine
-from .optimize import _GL_X, Problem, _support_min, initial_feed, rebuilt, setup, solve
+from .optimize import _GL_X, Problem, _support_min, initial_feed, lift, rebuilt, setup, solve
 from .path import PathSpline
 
 #: grid intervals checked at once for peaks between the grid points
@@ -237,6 +237,8 @@ def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
     coef0 = initial_feed(prob)
     if not np.any(coef0 > 0):
         raise FeedoptError("no feasible feed: some limit cannot be met even at a crawl")
+    prob.stats["start_time_s"] = prob.time(coef0)[0]
+    coef0 = lift(prob, coef0)
     prob.stats["initial_time_s"] = prob.time(coef0)[0]
     t0 = time.perf_counter()
     # One sweep: the windows overlap by a third, and a second sweep gained at most 1.2e-4 of

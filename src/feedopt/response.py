@@ -348,7 +348,9 @@ class Response:
             cols = st[:, None] + cols_local[None, :] - lo
             ok = (cols >= 0) & (cols < nw)
             j = np.arange(n - 1)[:, None] - l0[np.clip(cols, 0, nw - 1)]
-            np.add.at(Floc, (j[ok], cols[ok]), val[ok])
+            # (an interval's six band columns are distinct control points, and a control
+            # point's intervals distinct steps: no target repeats, so += adds like add.at)
+            Floc[j[ok], cols[ok]] += val[ok]
         jj = np.arange(Lmax)
         lidx = l0[None, :] + jj[:, None]                     # (Lmax, nw) interval of each step
         inside = lidx <= n - 2
@@ -393,7 +395,7 @@ class Response:
             val = (ser[0][:, None, :] * B0[:, :, None] + ser[1][:, None, :] * B1[:, :, None]
                    + ser[2][:, None, :] * B2[:, :, None])
             rows = np.broadcast_to(np.arange(n)[:, None], cols.shape)
-            np.add.at(Ds, (rows[ok], cols[ok]), val[ok])
+            Ds[rows[ok], cols[ok]] += val[ok]  # (one row's six columns are distinct)
             dE = np.where(self.sys.series[None, None, :], Ds, dE)
         self.last_state_sensitivity = S_last
         return dE
