@@ -295,7 +295,7 @@ def _local_closest(f0, x: np.ndarray, seed: np.ndarray, radius: np.ndarray, lo: 
     return cand[np.arange(seed.size), k]
 
 
-def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray,
+def _closest_points(ref: _Reference, X: np.ndarray, seed: np.ndarray, radius: np.ndarray | None,
                     start: np.ndarray | None = None) -> np.ndarray:
     """Arc length of the closest reference point to every row of X, near ``seed`` (from
     _SEEDS candidates), or Newton's method from ``start`` alone where that is a neighbouring
@@ -485,6 +485,10 @@ class _Poses:
     def at(self, i: np.ndarray) -> tuple:
         return self.at_probes if i is self.probes else self._at(i)
 
+    def actual(self, i: np.ndarray) -> np.ndarray:
+        """The actual tooltips alone (n, 3)."""
+        return self.at_probes[0] if i is self.probes else self.kin.forward(self.q_act[i])[0]
+
 
 def _probes(n: int, B: int) -> np.ndarray:
     """The samples :func:`_by_bins` measures first: every bin's middle one (all of them for
@@ -599,13 +603,15 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         probe_s = []
 
         def position_errors(i):
-            P_act, _, _, _, r_pos = poses.at(i)
-            start = None
             if i is not probes and probe_s:
                 # the samples near the largest error continue from their bin's probe: its
                 # closest point, moved along as the command moved (0.2 ms away at most)
+                P_act, r_pos = poses.actual(i), None
                 k = np.minimum(i // B, probes.size - 1)
                 start = probe_s[0][k] + (s_c[i] - s_c[probes[k]])
+            else:
+                P_act, _, _, _, r_pos = poses.at(i)
+                start = None
             s_ref = _closest_points(ref, P_act, s_c[i], r_pos, start)
             if i is probes:
                 probe_s.append(s_ref)
