@@ -33,13 +33,17 @@ SHARED = ROOT.parent / "shared" / "data"
 _CHILD = r"""
 import json, resource, sys, time
 t0 = time.perf_counter()
+src, machine, out, jobs = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+# as `feedopt run --jobs` does: the workers start first and import feedopt while this does
+from feedopt.workers import start_workers, stop_workers
+pool = start_workers(jobs)
 from pathlib import Path
 from feedopt.pipeline import RunOptions, compute, content_hash
 from feedopt.io.reports import write_outputs
 t_import = time.perf_counter() - t0
-src, machine, out, jobs = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 opts = RunOptions(jobs=jobs)
-res = compute(src, machine, opts)
+res = compute(src, machine, opts, workers=pool)
+stop_workers(pool)
 res.summary["content_hash"] = content_hash(src, machine, opts)
 t1 = time.perf_counter()
 s = write_outputs(res, Path(out), Path(src).stem, opts)

@@ -87,3 +87,21 @@ def test_blocks_planned_with_a_schedule_follow_the_guarantee_loop():
     for sc, bl, rep in zip(res.schedules, res.blocks, res.reports):
         assert abs(bl.t_edges[-1] - bl.t_edges[0] - sc.duration_s) <= 1e-9 * sc.duration_s
         np.testing.assert_allclose(rep["feed_start"], sc.feed_at(bl.s_edges[:-1]) * 60, rtol=1e-12)
+
+
+def test_a_failed_run_ends_its_workers_at_once():
+    # `run --jobs` starts its workers before it imports feedopt; an input error then ends them
+    # while they still import, instead of the exit waiting for the import to finish
+    import signal
+
+    from feedopt.workers import start_workers, stop_workers
+
+    pool = start_workers(3)
+    procs = list(pool._processes.values())
+    assert len(procs) == 2 and all(p.is_alive() for p in procs)
+    stop_workers(pool, now=True)
+    for p in procs:
+        p.join(timeout=30)
+    # ended by a signal (a worker let finish its import and its task exits with 0)
+    assert [p.exitcode for p in procs] == [-signal.SIGTERM] * 2
+    assert start_workers(1) is None

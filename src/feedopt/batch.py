@@ -245,7 +245,7 @@ def run_local(tasks: list[Task], jobs: int, on_result: Callable[[dict], None],
 
     if not tasks:
         return []
-    from .scheduling import worker_env
+    from .workers import worker_env
 
     worker_env(jobs)
     ctx = multiprocessing.get_context("spawn")

@@ -19,7 +19,8 @@ from .io import read_toolpath
 from .blocks import BlockOptions, SegmentBlocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
-from .scheduling import schedule_all, segment_blocks, start_workers
+from .scheduling import schedule_all, segment_blocks
+from .workers import start_workers
 from .verify import block_maxima, guarantee
 from .kinematics import axes_jet, plan_branches
 from .machine import Machine, load_machine, with_contour_model, with_tracking_model
@@ -433,8 +434,11 @@ def build_events(tp: Toolpath, machine: Machine, q_all: np.ndarray, segs: list[S
     return events, clamped
 
 
-def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions = RunOptions()) -> Result:
-    """Read, fit, schedule and block a toolpath; nothing is written."""
+def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions = RunOptions(),
+            workers=None) -> Result:
+    """Read, fit, schedule and block a toolpath; nothing is written. ``workers``: the
+    ``opts.jobs - 1`` worker processes, already started (:func:`workers.start_workers`; the
+    caller shuts them down); else they are started once the input is read, and shut down here."""
     t0 = time.perf_counter()
     note(f"reading {input_path}")
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp,
@@ -442,6 +446,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                        initial_motion=opts.initial_motion)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
+    if workers is not None:
+        return _compute(t0, tp, machine, opts, workers)
     pool = start_workers(int(opts.jobs))
     try:
         return _compute(t0, tp, machine, opts, pool)
@@ -577,12 +583,13 @@ def _compute(t0: float, tp: Toolpath, machine: Machine, opts: RunOptions, pool) 
 
 
 def run(input_path: str | Path, machine_path: str | Path, outdir: str | Path,
-        opts: RunOptions = RunOptions(), stem: str | None = None) -> dict:
+        opts: RunOptions = RunOptions(), stem: str | None = None, workers=None) -> dict:
     """Schedule a toolpath and write ``<stem>.nc``, ``<stem>.blocks.csv``, ``<stem>.summary.json``
     (and ``<stem>.traj.csv`` with ``opts.trajectory``). Everything is computed before anything
     is written, and each file is written atomically. Returns the summary dict (with
-    ``runtime_s`` always; the written summary has it only with ``opts.stamp``)."""
-    res = compute(input_path, machine_path, opts)
+    ``runtime_s`` always; the written summary has it only with ``opts.stamp``). ``workers``:
+    as for :func:`compute`."""
+    res = compute(input_path, machine_path, opts, workers)
     res.summary["content_hash"] = content_hash(input_path, machine_path, opts)
     note(f"writing {outdir}")
     return write_outputs(res, Path(outdir), stem or Path(input_path).stem, opts)

@@ -13,19 +13,10 @@ from .progress import note
 from .schedule import Schedule, schedule_segment
 from .toolpath import Toolpath
 from .verify import block_maxima
+from .workers import start_workers, worker_env
 
 # (``opts`` is a pipeline.RunOptions and ``sg`` a pipeline.Segment: the pipeline imports this
 # module, which reads their fields alone)
-
-
-def worker_env(jobs: int) -> None:
-    """One BLAS thread per worker process when there are several: the workers already fill the
-    cores, and BLAS threads on top of them only contend (a worker reads this when it starts)."""
-    import os
-
-    if jobs > 1:
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
 
 
 def _schedule_one(sg, machine: Machine, prog: np.ndarray, lines: np.ndarray, opts,
@@ -90,25 +81,6 @@ def segment_blocks(sc, machine: Machine, lines: np.ndarray, bopts: BlockOptions,
 #: segments a worker process holds: the one it runs and one waiting (so that it does not idle
 #: while this process, which runs segments too, is busy with one)
 _AHEAD = 2
-
-
-def start_workers(jobs: int):
-    """The worker processes of ``--jobs`` (``jobs - 1`` of them; None for one job), started now:
-    they import feedopt while this process reads and fits the toolpath."""
-    if jobs <= 1:
-        return None
-    import concurrent.futures as cf
-    import multiprocessing
-
-    worker_env(jobs)
-    pool = cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn"))
-    for _ in range(jobs - 1):
-        pool.submit(_ready)  # (a pool starts its processes at its first task)
-    return pool
-
-
-def _ready() -> None:
-    """A worker's first task: none (importing this module is the point)."""
 
 
 def _schedule_parallel(work: list, machine: Machine, opts, simulate: bool, jobs: int,

@@ -31,17 +31,26 @@ def run(input_path, machine_path, outdir, jobs, as_json, quiet, **kw):
     Example:
       feedopt run samples/ac5_blade.csv -m configs/thesis-5axis-ac.yaml -o out/
     """
-    from ..io.reports import dumps
-    from ..pipeline import run as run_pipeline
+    from ..workers import start_workers, stop_workers
 
-    from dataclasses import replace
-
-    opts = replace(_make_run_options(**kw), jobs=jobs)
+    # (before the imports below: the workers import feedopt while this process does)
+    pool = start_workers(jobs)
+    done = False
     try:
-        with _StageProgress(quiet, "run"):
-            summary = run_pipeline(input_path, machine_path, outdir, opts)
-    except FeedoptError as exc:
-        _fail(exc)
+        from ..io.reports import dumps
+        from ..pipeline import run as run_pipeline
+
+        from dataclasses import replace
+
+        opts = replace(_make_run_options(**kw), jobs=jobs)
+        try:
+            with _StageProgress(quiet, "run"):
+                summary = run_pipeline(input_path, machine_path, outdir, opts, workers=pool)
+        except FeedoptError as exc:
+            _fail(exc)
+        done = True
+    finally:
+        stop_workers(pool, now=not done)
     ver = summary.get("verified")
     failed = ver is not None and not ver["ok"]
     # a failed verification gets its own error line below instead of the summary's warning

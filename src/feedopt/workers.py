@@ -1,0 +1,50 @@
+"""The worker processes of ``run --jobs`` and ``batch``, with nothing but the standard library:
+``run`` starts them before it imports numpy and scipy, so the workers import feedopt meanwhile.
+"""
+from __future__ import annotations
+
+
+def worker_env(jobs: int) -> None:
+    """One BLAS thread per worker process when there are several: the workers already fill the
+    cores, and BLAS threads on top of them only contend (a worker reads this when it starts)."""
+    import os
+
+    if jobs > 1:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
+def start_workers(jobs: int):
+    """The worker processes of ``--jobs`` (``jobs - 1`` of them; None for one job), started now:
+    each imports feedopt's scheduling while this process goes on (reads and fits the toolpath,
+    or, from the command line, imports feedopt itself first)."""
+    if jobs <= 1:
+        return None
+    import concurrent.futures as cf
+    import multiprocessing
+
+    worker_env(jobs)
+    pool = cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn"))
+    for _ in range(jobs - 1):
+        pool.submit(_ready)  # (a pool starts its processes at its first task)
+    return pool
+
+
+def stop_workers(pool, now: bool = False) -> None:
+    """Shut the workers down; ``now`` (a run that failed or was interrupted) also ends those
+    still importing or working, instead of letting the exit wait for them."""
+    if pool is None:
+        return
+    if now:
+        terminate = getattr(pool, "terminate_workers", None)  # (Python 3.14)
+        if terminate is not None:
+            terminate()
+        else:
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ready() -> None:
+    """A worker's first task: importing what its segments will need."""
+    from . import scheduling  # noqa: F401
