@@ -14,10 +14,14 @@ def worker_env(jobs: int) -> None:
             os.environ.setdefault(var, "1")
 
 
-def start_workers(jobs: int):
+#: what the workers of ``run --jobs`` import while they wait for their first segment
+SCHEDULING = ("feedopt.scheduling",)
+
+
+def start_workers(jobs: int, preload: tuple[str, ...] = SCHEDULING):
     """The worker processes of ``--jobs`` (``jobs - 1`` of them; None for one job), started now:
-    each imports feedopt's scheduling while this process goes on (reads and fits the toolpath,
-    or, from the command line, imports feedopt itself first)."""
+    each imports the modules ``preload`` names while this process goes on (reads and fits the
+    toolpath, or, from the command line, imports feedopt itself first)."""
     if jobs <= 1:
         return None
     import concurrent.futures as cf
@@ -26,7 +30,7 @@ def start_workers(jobs: int):
     worker_env(jobs)
     pool = cf.ProcessPoolExecutor(max_workers=jobs - 1, mp_context=multiprocessing.get_context("spawn"))
     for _ in range(jobs - 1):
-        pool.submit(_ready)  # (a pool starts its processes at its first task)
+        pool.submit(_ready, preload)  # (a pool starts its processes at its first task)
     return pool
 
 
@@ -45,6 +49,9 @@ def stop_workers(pool, now: bool = False) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _ready() -> None:
-    """A worker's first task: importing what its segments will need."""
-    from . import scheduling  # noqa: F401
+def _ready(modules: tuple[str, ...]) -> None:
+    """A worker's first task: importing what its tasks will need."""
+    import importlib
+
+    for name in modules:
+        importlib.import_module(name)
