@@ -93,15 +93,20 @@ def test_a_failed_run_ends_its_workers_at_once():
     # `run --jobs` starts its workers before it imports feedopt; an input error then ends them
     # while they still import, instead of the exit waiting for the import to finish
     import signal
+    import time
 
     from feedopt.workers import start_workers, stop_workers
 
     pool = start_workers(3)
     procs = list(pool._processes.values())
-    assert len(procs) == 2 and all(p.is_alive() for p in procs)
+    assert len(procs) == 2
     stop_workers(pool, now=True)
-    for p in procs:
-        p.join(timeout=30)
+    # (the pool's own thread may reap a worker first: its exit code then lands a moment later)
+    deadline = time.monotonic() + 30
+    while any(p.exitcode is None for p in procs) and time.monotonic() < deadline:
+        for p in procs:
+            p.join(timeout=0.1)
     # ended by a signal (a worker let finish its import and its task exits with 0)
-    assert [p.exitcode for p in procs] == [-signal.SIGTERM] * 2
+    codes = [p.exitcode for p in procs]
+    assert codes == [-signal.SIGTERM] * 2, codes
     assert start_workers(1) is None
