@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from feedopt.feed import constant_feed_law
-from feedopt.optimize import Problem, contour_feed_cap
+from feedopt.optimize import Problem
+from feedopt.start import contour_feed_cap
 
 
 def uniform_slow(prob: Problem) -> tuple[float, float]:

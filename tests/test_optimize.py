@@ -184,7 +184,8 @@ def _dense_worst(prob, coef, per_interval=10):
 
 def test_limits_hold_between_grid_points_after_refinement():
     from feedopt.io.csv import read_csv
-    from feedopt.optimize import initial_feed, setup, solve
+    from feedopt.optimize import setup, solve
+    from feedopt.start import initial_feed
     from feedopt.refine import refine
     from feedopt.pipeline import fit_segments
     from feedopt.machine import load_machine
@@ -356,12 +357,13 @@ def test_lifted_start_is_feasible_faster_and_leads_the_slp_to_the_same_time():
     from feedopt.io.csv import read_csv
     from feedopt.machine import load_machine
     from feedopt.pipeline import fit_segments
+    from feedopt.start import initial_feed, lift
 
     m = load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml")
     seg = fit_segments(read_csv(ROOT / "samples" / "ac5_blade.csv"), m)[0]
     prob = opt.setup(seg.path, m, np.inf, None, seg.c_start, False)
-    start = opt.initial_feed(prob)
-    up = opt.lift(prob, start)
+    start = initial_feed(prob)
+    up = lift(prob, start)
     assert prob.time(up)[0] < 0.7 * prob.time(start)[0]
     assert prob.max_ratio(up) <= 1.0 and _dense_worst(prob, up) <= 1.0
     assert np.median(prob.pointwise_worst(up)) >= 0.7 > np.median(prob.pointwise_worst(start))

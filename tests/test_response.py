@@ -15,6 +15,7 @@ from feedopt.machine import load_machine
 from feedopt.pipeline import RunOptions, compute, fit_segments, load
 from feedopt.response import Response, _phi, axis_modes, linear_scan, modal_system
 from feedopt.servo import pid_closed_loop
+from feedopt.start import initial_feed
 from feedopt.verify import verify_schedules
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,7 +117,7 @@ def blade_problem():
     tp, m = load(BLADE, AC)
     seg = fit_segments(tp, m)[0]
     prob = opt.setup(seg.path, m, np.inf, None, seg.c_start, False)
-    return prob, opt.initial_feed(prob)
+    return prob, initial_feed(prob)
 
 
 def test_window_sensitivities_against_finite_differences(blade_problem):
@@ -246,7 +247,7 @@ def test_axes_given_only_as_tracking_keep_the_series_inside_the_response_model(b
     prob = opt.setup(path, mixed, cap, spacing, c_start, programmed)
     resp = prob.nonlocal_constraints[0].response
     assert list(resp.sys.series) == [False, False, False, False, True]
-    coef = opt.initial_feed(prob)
+    coef = initial_feed(prob)
     # the series axis's error is K1 v + K2 a + K3 j of its own motion, pointwise
     h, h1, h2 = prob.jet(coef)
     kin = kinematic(prob.geom, np.maximum(h, 0.0), h1, h2)

@@ -14,7 +14,8 @@ from .feed import FEED_DEGREE, FeedSpline, basis_matrices
 from .geometry import grid_geometry
 from .knots import split_by_time
 from .machine import Machine
-from .optimize import _GL_X, Problem, _support_min, initial_feed, lift, rebuilt, setup, solve
+from .optimize import _GL_X, Problem, _support_min, rebuilt, setup, solve
+from .start import initial_feed, lift
 from .path import PathSpline
 
 #: grid intervals checked at once for peaks between the grid points
