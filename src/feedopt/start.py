@@ -164,10 +164,8 @@ def lift(prob: Problem, coef: np.ndarray, target: float = LIFT_TARGET, rounds: i
 
     .. math::
 
-        h \leftarrow h \cdot \min_{|j - i| \le w} \left(rac{
-ho}{r_j}
-ight)^{1/2}, \qquad
-        	ext{at least 1 and at most } c,
+        h \leftarrow h \cdot \min_{|j - i| \le w} \left(\frac{\rho}{r_j}\right)^{1/2}, \qquad
+        \text{at least 1 and at most } c,
 
     with r the largest ratio at each grid point, ρ = ``target``, w a knot span's grid points
     and c = ``max_step``, and this repeated: the SLP still has room below the limits to give
