@@ -8,14 +8,20 @@ from __future__ import annotations
 import numpy as np
 
 
+def product(times, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Jet of a bilinear product ``times`` of the jets a and b (Leibniz's rule): an elementwise
+    product (:func:`mul`), a matrix product (np.matmul), a matrix times a vector."""
+    return np.stack([
+        times(a[0], b[0]),
+        times(a[1], b[0]) + times(a[0], b[1]),
+        times(a[2], b[0]) + times(2 * a[1], b[1]) + times(a[0], b[2]),
+        times(a[3], b[0]) + times(3 * a[2], b[1]) + times(3 * a[1], b[2]) + times(a[0], b[3]),
+    ])
+
+
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Jet of a product (Leibniz rule); broadcasts like numpy."""
-    return np.stack([
-        a[0] * b[0],
-        a[1] * b[0] + a[0] * b[1],
-        a[2] * b[0] + 2 * a[1] * b[1] + a[0] * b[2],
-        a[3] * b[0] + 3 * a[2] * b[1] + 3 * a[1] * b[2] + a[0] * b[3],
-    ])
+    return product(np.multiply, a, b)
 
 
 def compose(d: tuple, x: np.ndarray) -> np.ndarray:

@@ -582,22 +582,19 @@ def _axis_rot_jet(u: tuple, phi: np.ndarray) -> np.ndarray:
     return out
 
 
-def _leibniz(mul, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Jet (4, ...) of a bilinear product ``mul`` of the jets A and B (Leibniz's rule)."""
-    return np.stack([mul(A[0], B[0]), mul(A[1], B[0]) + mul(A[0], B[1]),
-                     mul(A[2], B[0]) + 2.0 * mul(A[1], B[1]) + mul(A[0], B[2]),
-                     mul(A[3], B[0]) + 3.0 * (mul(A[2], B[1]) + mul(A[1], B[2])) + mul(A[0], B[3])])
-
-
 def _matmul_jet(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Jet of the matrix product of two jets of (n, 3, 3) matrices (stacked matmuls: the
     products' outer array of every pair of entries took three times as long)."""
-    return _leibniz(np.matmul, A, B)
+    from . import jets
+
+    return jets.product(np.matmul, A, B)
 
 
 def _matvec_jet(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Jet of A v for jets of (n, 3, 3) matrices and (n, 3) vectors."""
-    return _leibniz(lambda a, b: np.einsum("...ij,...j->...i", a, b), A, v)
+    from . import jets
+
+    return jets.product(lambda a, b: np.einsum("...ij,...j->...i", a, b), A, v)
 
 
 def _chain_jet(kin: Kinematics, tilt: np.ndarray, spin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
