@@ -487,7 +487,7 @@ class _Poses:
 
     def actual(self, i: np.ndarray) -> np.ndarray:
         """The actual tooltips alone (n, 3)."""
-        return self.at_probes[0] if i is self.probes else self.kin.forward(self.q_act[i])[0]
+        return self.kin.forward(self.q_act[i])[0]
 
 
 def _probes(n: int, B: int) -> np.ndarray:
@@ -498,12 +498,13 @@ def _probes(n: int, B: int) -> np.ndarray:
     return np.minimum(np.arange(0, n, B) + B // 2, n - 1)
 
 
-def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.ndarray | None = None
-             ) -> list[np.ndarray]:
+def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.ndarray | None = None,
+             near_errors=None) -> list[np.ndarray]:
     """``errors(idx)`` (a tuple of arrays, the first the error itself) at every one of n samples,
     measured at the middle sample of each bin of B, and at every sample of the bins whose
     probe comes within ``near`` of the largest probe: each bin holds its probe's values, the
-    bins at the maximum their own.
+    bins at the maximum their own. Those samples are measured by ``near_errors(idx, values)``
+    where given, with the probes' values to start from.
 
     The true errors are the loops' response, smooth over a bin (0.5 ms against loops of some
     tens of Hz at most), so a bin's maximum is its middle sample's to a few parts in 10^4
@@ -519,7 +520,7 @@ def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.nd
     if top > 0.0:
         hot = key >= (1.0 - near) * top
         idx = np.flatnonzero(np.repeat(hot, B)[:n])
-        for o, v in zip(out, errors(idx)):
+        for o, v in zip(out, errors(idx) if near_errors is None else near_errors(idx, vals)):
             o[idx] = v
     return out
 
@@ -600,21 +601,19 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         ref = _Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
                          extra_s=extra)
 
-        probe_s = []
-
         def position_errors(i):
-            if i is not probes and probe_s:
-                # the samples near the largest error continue from their bin's probe: its
-                # closest point, moved along as the command moved (0.2 ms away at most)
-                P_act, r_pos = poses.actual(i), None
-                k = np.minimum(i // B, probes.size - 1)
-                start = probe_s[0][k] + (s_c[i] - s_c[probes[k]])
-            else:
-                P_act, _, _, _, r_pos = poses.at(i)
-                start = None
-            s_ref = _closest_points(ref, P_act, s_c[i], r_pos, start)
-            if i is probes:
-                probe_s.append(s_ref)
+            P_act, _, _, _, r_pos = poses.at(i)
+            return contour_at(P_act, _closest_points(ref, P_act, s_c[i], r_pos))
+
+        def position_near(i, at_probes):
+            # the samples near the largest error continue from their bin's probe: its closest
+            # point, moved along as the command moved (0.2 ms away at most)
+            k = np.minimum(i // B, probes.size - 1)
+            start = at_probes[1][k] + (s_c[i] - s_c[probes[k]])
+            P_act = poses.actual(i)
+            return contour_at(P_act, _closest_points(ref, P_act, s_c[i], None, start))
+
+        def contour_at(P_act, s_ref):
             P_ref, T_ref, _ = ref.split(ref.P(s_ref))
             T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
             dev = P_act - P_ref
@@ -634,7 +633,8 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             ang, s_o, turn = _closest_orientation(ref, O_act, s_c[i], r_ori)
             return _split_orientation_ends(ref, O_act, ang, s_o, turn, L)
 
-        contour, s_ref, overshoot = _by_bins(b - a, B if probe else 1, position_errors, probes=probes)
+        contour, s_ref, overshoot = _by_bins(b - a, B if probe else 1, position_errors, probes=probes,
+                                             near_errors=position_near)
         if kin.five_axis:
             ori, ori_over = _by_bins(b - a, B if probe else 1, orientation_errors, probes=probes)
         else:
