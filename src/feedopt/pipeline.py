@@ -20,7 +20,7 @@ from .blocks import BlockOptions, SegmentBlocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .scheduling import schedule_all, segment_blocks
-from .workers import start_workers
+from .workers import start_workers, stop_workers
 from .verify import block_maxima, guarantee
 from .kinematics import axes_jet, plan_branches
 from .machine import Machine, load_machine, with_contour_model, with_tracking_model
@@ -446,14 +446,12 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                        initial_motion=opts.initial_motion)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
-    if workers is not None:
-        return _compute(t0, tp, machine, opts, workers)
-    pool = start_workers(int(opts.jobs))
+    pool = workers if workers is not None else start_workers(int(opts.jobs))
     try:
         return _compute(t0, tp, machine, opts, pool)
     finally:
-        if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+        if workers is None:
+            stop_workers(pool)
 
 
 def _compute(t0: float, tp: Toolpath, machine: Machine, opts: RunOptions, pool) -> Result:
