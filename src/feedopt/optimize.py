@@ -1,6 +1,6 @@
 r"""The feed optimizer: minimise cycle time :math:`T = \int ds / f` under every limit.
 
-Sequential linear programming with HiGHS (scipy.optimize.linprog) on the control points of the
+Sequential linear programming with HiGHS (lp.py, warm-started) on the control points of the
 feed spline h = f^(3/2), from a feasible start (start.py), with a trust region and a
 feasibility-keeping step acceptance: every accepted iterate satisfies all constraints on the
 grid. What follows the first solve (the limits between grid points, knots split by time) is in
@@ -11,12 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import optimize, sparse
+from scipy import sparse
 
 from .constraints import STATE_CHUNK, Constraint, Ratios, build_constraints, evaluate, kinematic
 from .feed import FEED_DEGREE, basis_matrices, feed_knots, span_points
 from .geometry import GridGeometry, grid_geometry
 from .knots import default_knots
+from .lp import WindowLP
 from .machine import Machine
 from .path import PathSpline
 
@@ -416,16 +417,17 @@ class _Window:
     def rows(self, rs, threshold, forced):
         """Linearised rows of the limits near binding: at the uniform grid points, where a
         ratio peaks between them, and where an earlier step broke a limit (``forced``)."""
-        vals, starts, rhs = [], [], []
-        dense, dense_rhs = [], []
+        vals, starts, rhs, keys = [], [], [], []
+        dense, dense_rhs, dense_keys = [], [], []
         B0, B1, B2 = self.band
         #: grid points with a row in this LP (a step that breaks a limit elsewhere needs rows there)
         self.row_points = np.zeros(self.g.size, dtype=bool)
-        for r in rs:
+        for ci, r in enumerate(rs):
             p = 1.0 / r.degree
             for m in range(r.value.shape[1]):
                 y = r.value[:, m]
                 for sign in ((1.0, -1.0) if r.signed else (1.0,)):
+                    key0 = ((ci * 256 + m) * 2 + (sign < 0)) << 32
                     z = sign * y
                     # Between the uniform points the path's own points only add a row where
                     # they peak: elsewhere their rows nearly repeat their neighbours'.
@@ -445,12 +447,14 @@ class _Window:
                         keep = np.any(rows_ != 0.0, axis=1)
                         dense.append(rows_[keep])
                         dense_rhs.append(_room(z[sel][keep], p))
+                        dense_keys.append(key0 + self.g[sel][keep])
                     elif sel.size:
                         vals.append(sign * (r.dh[sel, m][:, None] * B0[sel] + r.dh1[sel, m][:, None] * B1[sel]
                                             + r.dh2[sel, m][:, None] * B2[sel]))
                         starts.append(self.start[sel])
                         rhs.append(_room(z[sel], p))
-        blocks, rhs_all = [], []
+                        keys.append(key0 + self.g[sel])
+        blocks, rhs_all, keys_all = [], [], []
         if vals:
             V = np.vstack(vals)
             cols = np.concatenate(starts)[:, None] + np.arange(FEED_DEGREE + 1) - self.lo
@@ -466,12 +470,15 @@ class _Window:
             A.sum_duplicates()
             blocks.append(A)
             rhs_all.append(np.concatenate(rhs)[touch])
+            keys_all.append(np.concatenate(keys)[touch])
         if dense and sum(d.shape[0] for d in dense):
             blocks.append(sparse.csr_matrix(np.vstack(dense)))
             rhs_all.append(np.concatenate(dense_rhs))
+            keys_all.append(np.concatenate(dense_keys))
         if not blocks:
-            return None, None
-        return sparse.vstack(blocks).tocsr(), np.concatenate(rhs_all)
+            return None, None, None
+        return sparse.vstack(blocks).tocsr(), np.concatenate(rhs_all), np.concatenate(keys_all)
+
 
 
 def _room(z: np.ndarray, p: float) -> np.ndarray:
@@ -509,13 +516,14 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
     # grid points whose rows the LP needs although they are not peaks: those a step broke
     forced = np.zeros(win.g.size, dtype=bool)
     rs = None
+    lp = WindowLP()
     for _ in range(max_iter):
         stats["lp"] = stats.get("lp", 0) + 1
         if rs is None:
             # linearised at the iterate: only an accepted step moves it (a rejected or broken
             # trial solves again from the same ratios and Jacobians)
             rs = win.ratios(coef, jac=True)
-        A, b = win.rows(rs, ROW_THRESHOLD, forced)
+        A, b, keys = win.rows(rs, ROW_THRESHOLD, forced)
         c = coef[lo:hi]
         width = rho * np.maximum(c, 0.05 * scale)
         lower = np.maximum(-width, -c)
@@ -526,15 +534,14 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             bounds[-1] = 0.0
         # The margin keeps steps off the limits, but never asks more than staying put does:
         # d = 0 is always feasible, since the iterate is.
-        res = optimize.linprog(grad, A_ub=A, b_ub=None if b is None else np.maximum(b - margin, 0.0),
-                               bounds=bounds, method="highs")
-        if res.status != 0:
+        dx = lp.solve(grad, A, None if b is None else np.maximum(b - margin, 0.0), bounds, keys)
+        if dx is None:
             stats["lp_failed"] = stats.get("lp_failed", 0) + 1
             rho *= 0.5
             if rho < 1e-3:
                 break
             continue
-        predicted = -float(grad @ res.x)
+        predicted = -float(grad @ dx)
         if predicted <= 0.1 * tol * T:
             stats["lp_converged"] = stats.get("lp_converged", 0) + 1
             # The linear model finds no descent in the trust region, and d = 0 stays feasible
@@ -543,7 +550,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
         accepted = False
         step = 1.0
         trial = coef.copy()
-        trial[lo:hi] = np.maximum(c + res.x, 0.0)
+        trial[lo:hi] = np.maximum(c + dx, 0.0)
         trial, pointwise = _polished(win, trial)
         broken = (pointwise > 1.0) & ~forced & ~win.row_points
         if broken.any():
@@ -563,7 +570,7 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
                 break
             step *= 0.5
             trial = coef.copy()
-            trial[lo:hi] = np.maximum(c + step * res.x, 0.0)
+            trial[lo:hi] = np.maximum(c + step * dx, 0.0)
             trial, pointwise = _polished(win, trial)
             worst = float(pointwise.max())
         stats["lp_accepted" if accepted else "lp_rejected"] = stats.get("lp_accepted" if accepted else "lp_rejected", 0) + 1
@@ -585,6 +592,8 @@ def _solve_window(win: _Window, coef: np.ndarray, max_iter: int, tol: float, mar
             small = small + 1 if predicted < tol * T else 0
             if small >= 2:
                 break
+    stats["lp_simplex_iterations"] = stats.get("lp_simplex_iterations", 0) + lp.iterations
+    stats["lp_warm"] = stats.get("lp_warm", 0) + lp.warm
     return coef
 
 
