@@ -147,15 +147,18 @@ def _phi(z: np.ndarray, kmax: int = 5) -> np.ndarray:
     z = np.asarray(z)
     out = np.empty((kmax + 1,) + z.shape, dtype=z.dtype)
     out[0] = np.exp(z)
-    small = np.abs(z) < _PHI_TAYLOR
-    zb = np.where(small, 1.0, z)
-    for k in range(1, kmax + 1):
-        out[k] = (out[k - 1] - 1.0 / factorial(k - 1)) / zb
+    flat, zf = out.reshape(kmax + 1, -1), z.reshape(-1)
+    small = np.abs(zf) < _PHI_TAYLOR
+    # (each recurrence on its own entries: on a fine grid most are small, the slow poles')
+    big = np.flatnonzero(~small)
+    if big.size:
+        zl, ph = zf[big], flat[0, big]
+        for k in range(1, kmax + 1):
+            ph = (ph - 1.0 / factorial(k - 1)) / zl
+            flat[k, big] = ph
     idx = np.flatnonzero(small)
     if idx.size:
-        # (only the small entries: on a fine grid the slow poles' are a good share of them)
-        flat = out.reshape(kmax + 1, -1)
-        zs = z.reshape(-1)[idx]
+        zs = zf[idx]
         top = kmax + 12
         ph = np.exp(zs / (top + 1)) / factorial(top)
         for k in range(top, 0, -1):
@@ -165,15 +168,20 @@ def _phi(z: np.ndarray, kmax: int = 5) -> np.ndarray:
     return out
 
 
+#: the Hermite weights W00, W01, W10, W11 and their z-derivatives as combinations of
+#: phi_1..phi_5: :math:`I_k = k!\,φ_{k+1}`, W00 = I0 - 3 I2 + 2 I3, W01 = 3 I2 - 2 I3,
+#: W10 = I1 - 2 I2 + I3, W11 = I3 - I2, and :math:`dI_k/dz = I_k - I_{k+1}`
+_W_OF_I = np.array([[1, 0, -3, 2, 0], [0, 0, 3, -2, 0], [0, 1, -2, 1, 0], [0, 0, -1, 1, 0],
+                    [1, -1, -3, 5, -2], [0, 0, 3, -5, 2], [0, 1, -3, 3, -1], [0, 0, -1, 2, -1]], dtype=float)
+_W_OF_PHI = _W_OF_I * np.array([factorial(k) for k in range(5)], dtype=float)
+
+
 def _weights(z: np.ndarray):
-    """Hermite weights W00, W01, W10, W11 at z and their z-derivatives."""
+    """Hermite weights W00, W01, W10, W11 at z and their z-derivatives (one product with
+    :data:`_W_OF_PHI`, not eight sums of arrays)."""
     ph = _phi(z, 5)
-    # I_k = k! phi_{k+1};  dI_k/dz = I_k - I_{k+1}
-    I = [factorial(k) * ph[k + 1] for k in range(5)]
-    dI = [I[k] - I[k + 1] for k in range(4)]
-    W = (I[0] - 3 * I[2] + 2 * I[3], 3 * I[2] - 2 * I[3], I[1] - 2 * I[2] + I[3], I[3] - I[2])
-    dW = (dI[0] - 3 * dI[2] + 2 * dI[3], 3 * dI[2] - 2 * dI[3], dI[1] - 2 * dI[2] + dI[3], dI[3] - dI[2])
-    return ph[0], W, dW
+    w = np.tensordot(_W_OF_PHI.astype(ph.dtype), ph[1:], axes=1)
+    return ph[0], w[:4], w[4:]
 
 
 def linear_scan(pdt: np.ndarray, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
