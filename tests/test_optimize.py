@@ -373,3 +373,43 @@ def test_lifted_start_is_feasible_faster_and_leads_the_slp_to_the_same_time():
     assert prob.stats["lp"] - lp_start < lp_start
     assert prob.time(b)[0] == pytest.approx(prob.time(a)[0], rel=1e-3)
     assert prob.max_ratio(b) <= 1.0
+
+
+def test_contour_feed_cap_against_every_rung_run_in_full():
+    # The ladder of constant feeds stops once every point holds at two rungs in a row. Each
+    # point's cap must still be what the whole ladder gives: every rung at or below it holds
+    # the limit at that point, and the rung above it breaks it (or the cap is the input cap).
+    from feedopt import constraints as C
+    from feedopt import optimize as opt
+    from feedopt.io.csv import read_csv
+    from feedopt.machine import load_machine
+    from feedopt.pipeline import fit_segments
+    from feedopt.start import contour_feed_cap
+
+    m = load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml")
+    seg = fit_segments(read_csv(ROOT / "samples" / "ac5_blade.csv"), m)[0]
+    prob = opt.setup(seg.path, m, np.inf, None, seg.c_start, False)
+    g = prob.geom
+    cap_in = np.full(g.s.shape, m.tangential.vmax)
+    cap = contour_feed_cap(prob, cap_in)
+    pos, ori = [c for c in prob.constraints if isinstance(c, C.ResponseContour)]
+    ladder = m.tangential.vmax * C.FEED_LADDER_RATIO ** np.arange(C.FEED_LADDER_STEPS)
+    z = np.zeros(g.s.shape)
+    eps = {pos: [], ori: []}
+    for f in ladder:  # every rung, run along the whole segment
+        e, _ = pos.segment_errors(g, np.full(g.s.shape, f ** 1.5), z, z)
+        for c in eps:
+            eps[c].append(c._normal(g, e)[0])
+    held = np.all([np.array(v) <= c.limit for c, v in eps.items()], axis=0)
+    assert not held[0].all() and held[-1].all()  # the ladder's stop is not at its first rung
+    full = cap_in
+    for c, v in eps.items():
+        full = np.minimum(full, C._ladder_cap(ladder, np.array(v), c.limit, full))
+    assert cap == pytest.approx(full, rel=1e-12)
+    below = ladder[:, None] <= cap[None, :] * (1 + 1e-12)
+    assert np.all(held[below])
+    k = np.argmax(below, axis=0)             # the highest rung at or below each cap
+    above = k - 1
+    limited = (cap < cap_in) & (above >= 0)
+    assert limited.any()
+    assert not np.any(held[above[limited], np.flatnonzero(limited)])

@@ -397,9 +397,10 @@ class ResponseContour(ContourError):
         The response at a point depends on the motion over the loop's memory before it, so a
         pointwise bisection of :meth:`static_eps` (each point at its own feed) is not monotone:
         lowering the feed around a point lengthens the stretch of path its memory sees. The
-        segment is run instead at a ladder of constant feeds :math:`f_k = f_{max} r^k`, and
-        each point takes the highest feed of the ladder below which every lower one holds,
-        interpolated in :math:`\log \varepsilon` against :math:`\log f` to the limit.
+        segment is run instead at a ladder of constant feeds :math:`f_k = f_{max} r^k`, down
+        to the second rung in a row at which every point holds, and each point takes the
+        highest feed of the ladder below which every lower one holds, interpolated in
+        :math:`\log \varepsilon` against :math:`\log f` to the limit.
         ``also``: (constraint, limit) pairs of the other contour errors of the same loops
         (orientation beside position): each rung's run gives theirs too, and the cap holds them.
         """
@@ -411,10 +412,19 @@ class ResponseContour(ContourError):
         pairs = [(self, limit)] + list(also)
         eps = [[] for _ in pairs]
         z = np.zeros_like(cap)
+        held = []
         for f in ladder:
             e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
             for k, (c, _) in enumerate(pairs):
                 eps[k].append(c._normal(geom, e)[0])
+            held.append(all(bool(np.all(ek[-1] <= lim)) for ek, (_, lim) in zip(eps, pairs)))
+            if len(held) >= 2 and held[-1] and held[-2]:
+                # Every point holds at two rungs in a row: the rungs below are taken to hold
+                # as well (the error falls with the feed but for a loop's resonance, and no
+                # bundled or public input has had a point break a lower rung after two).
+                # The start built on these caps is checked on the grid all the same.
+                break
+        ladder = ladder[:len(held)]
         for (c, lim), ek in zip(pairs, eps):
             cap = np.minimum(cap, _ladder_cap(ladder, np.stack(ek), lim, cap))
         return cap
