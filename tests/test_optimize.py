@@ -218,11 +218,13 @@ def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
     prob, coef = sc.problem, sc.feed.coef.copy()
     coef[coef.size // 3] *= 1.3  # a bump the grid sees only in part
     monkeypatch.setattr(O, "BETWEEN_PIECE", 10 ** 9)
-    whole, m_whole = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
+    (whole, one), m_whole = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
     monkeypatch.setattr(O, "BETWEEN_PIECE", 37)
-    pieces, m_pieces = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
+    (pieces, many), m_pieces = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
     assert whole.size > 0 and np.array_equal(whole, pieces)
     assert m_pieces == pytest.approx(m_whole, rel=1e-12)
+    # every interval, the pieces' first and last too (their geometry reaches past their ends)
+    assert many.worst == pytest.approx(one.worst, rel=1e-9)
 
 
 @pytest.mark.parametrize("family,degree", [("axis.velocity", 2 / 3), ("tangential.acceleration", 4 / 3),
@@ -413,3 +415,39 @@ def test_contour_feed_cap_against_every_rung_run_in_full():
     limited = (cap < cap_in) & (above >= 0)
     assert limited.any()
     assert not np.any(held[above[limited], np.flatnonzero(limited)])
+
+
+def test_between_grid_check_again_only_where_the_feed_changed(monkeypatch):
+    # after peaks join the grid and the feed changes around them, the check looks again only
+    # at that stretch and the loops' memory after it: there it finds what a check of the
+    # whole segment finds, and after it the whole check differs by the memory's remainder
+    import feedopt.refine as O
+    from feedopt.optimize import setup
+    from feedopt.pipeline import RunOptions, compute
+
+    res = compute(ROOT / "samples" / "ac5_hemisphere_head.csv", ROOT / "configs" / "demo-5axis-ac-head.yaml",
+                  RunOptions(verify=False))
+    prob = res.schedules[0].problem
+    prob.expand()
+    coef = res.schedules[0].feed.coef.copy()
+    monkeypatch.setattr(O, "BETWEEN_PIECE", 37)
+    _, last = O.between_grid_peaks(prob, coef)
+    j = coef.size // 5
+    bumped = coef.copy()
+    bumped[j - 1:j + 2] *= 1.3                       # the feed changed around one place
+    s_new = 0.5 * (prob.geom.s[3 * j] + prob.geom.s[3 * j + 1])
+    cand = setup(*prob.setup_args, np.concatenate([prob.extra_s, [s_new]]))
+    stretches = O._changed(cand, bumped, last, O.REFINE_TOL)
+    assert stretches is not None and len(stretches) == 1
+    i0, i1, _ = stretches[0]
+    n_int = cand.geom.s.size - 1
+    assert 0 < i0 and i1 < n_int and i1 - i0 < 0.8 * n_int
+    again, check = O.between_grid_peaks(cand, bumped, last=last)
+    m_again = cand.stats["_between_max"]
+    whole, full = O.between_grid_peaks(cand, bumped)
+    assert whole.size > 0 and np.array_equal(again, whole)
+    assert m_again == cand.stats["_between_max"]
+    assert np.array_equal(check.worst[i0:i1], full.worst[i0:i1])
+    assert np.array_equal(check.worst[:i0], full.worst[:i0])
+    after = np.abs(check.worst[i1:] - full.worst[i1:])
+    assert after.max() < 1e-3 * np.abs(check.worst[i0:i1] - last.worst[np.searchsorted(last.s, cand.geom.s[i0:i1])]).max()

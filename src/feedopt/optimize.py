@@ -102,6 +102,13 @@ class Problem:
         """The constraints a window evaluates from its entry state (the response model)."""
         return [c for c in self.constraints if getattr(c, "nonlocal_", False)]
 
+    @property
+    def memory_s(self) -> float:
+        """How long [s] a change of the motion shows in the response model's errors: five time
+        constants of its slowest mode (e^-5 of it is left); 0 without the model."""
+        nl = self.nonlocal_constraints
+        return 5.0 / max(nl[0].response.sys.slowest_rate, 1e-9) if nl else 0.0
+
     def _rows_jet(self, coef, idx: np.ndarray):
         """h, h', h'' at the grid points idx alone (a window's share of :meth:`jet`)."""
         st = self.band_start[idx]
@@ -334,10 +341,9 @@ class _Window:
             # The response model has memory: the window starts at the last grid point its
             # control points do not move (its state is fixed) and reaches past the last one
             # they move by the loops' memory, where the error they cause has died away.
-            memory = 5.0 / max(self.nonlocal_[0].response.sys.slowest_rate, 1e-9)
             g0 = max(int(self.g[0]) - 1, 0)
             g1 = int(self.g[-1])
-            g_end = prob.index_after(coef, g1, memory)
+            g_end = prob.index_after(coef, g1, prob.memory_s)
             self.g = np.arange(g0, max(g_end, g1) + 1)
             self.x_entry = prob.response_entry(coef, g0, entry)
             #: the entry state, for the next window of a sweep to start from

@@ -6,6 +6,7 @@ feasible there and re-optimised) and the second solve on knots split by time.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,43 +19,147 @@ from .optimize import _GL_X, Problem, _support_min, rebuilt, setup, solve
 from .start import initial_feed, lift
 from .path import PathSpline
 
-#: grid intervals checked at once for peaks between the grid points
-BETWEEN_PIECE = 4096
+#: grid intervals checked at once for peaks between the grid points, and every how many grid
+#: points a check keeps the response model's state (for the next check to start from)
+BETWEEN_PIECE, ENTRY_EVERY = 4096, 256
+#: grid intervals a piece's geometry reaches past its ends (more than a tracking lag)
+BETWEEN_MARGIN = 64
 #: points per grid interval (less one) that look for ratios peaking between grid points, the
 #: excess tolerated there, and the rounds of adding such peaks to the grid
 REFINE_SUB, REFINE_TOL, REFINE_ROUNDS = 4, 2e-3, 3
 #: the second solve runs when the first leaves more than this share of its time with no
 #: predicted ratio within FREE_MARGIN of its limit (the verifier's free time, on the grid)
 SPLIT_FREE_SHARE, FREE_MARGIN = 0.10, 0.10
+#: a check between the grid points after a change looks this many loop memories past it
+#: (Problem.memory_s leaves e^-5 of a change's effect on the state, this e^-10)
+CHECK_MEMORY = 2.0
 
 
-def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
-                       tol: float = REFINE_TOL) -> np.ndarray:
-    """Points between the grid points where a ratio exceeds 1 + tol (the largest in each interval).
+@dataclass(frozen=True)
+class BetweenCheck:
+    """What a check between the grid points saw, so that the next one can look again only
+    where the feed has changed since (:func:`between_grid_peaks`)."""
+
+    coef: np.ndarray
+    #: the grid checked and, per grid interval, the largest ratio between its ends
+    s: np.ndarray
+    worst: np.ndarray
+    #: the response model's state at every ENTRY_EVERY-th grid point and where a piece of the
+    #: check started (grid s -> state; None at the segment's start, which starts from rest)
+    entries: dict
+
+
+def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB, tol: float = REFINE_TOL,
+                       last: BetweenCheck | None = None) -> tuple[np.ndarray, BetweenCheck]:
+    """Points between the grid points where a ratio exceeds 1 + tol (the largest in each
+    interval), and what the check saw.
 
     The limits are imposed on the grid; ratios with sharp features (axis jerk and the contour
     error where the curvature steps) can peak between its points. ``sub - 1`` points in each
-    interval find those peaks.
+    interval find those peaks. ``last`` is the check of the same segment before its grid
+    gained points and the feed changed around them: then only the stretches where the feed
+    or the grid differs, each with the loops' memory after it, are checked again
+    (:func:`_changed`), each from the response model's state where the last check passed its
+    start; the intervals outside them keep what the last check found there (no peak: every
+    peak it found is a point of this grid, inside a stretch).
     """
+    s0 = prob.geom.s
+    n_int = s0.size - 1
+    stretches = _changed(prob, coef, last, tol) if last is not None else None
+    worst = np.empty(n_int)
+    entries: dict = {}
+    if stretches is None:
+        stretches = [(0, n_int, None)]
+    else:
+        # outside the stretches the intervals and the states are the last check's
+        worst[:] = last.worst[np.minimum(np.searchsorted(last.s, s0[:-1]), last.worst.size - 1)]
+        entries = dict(last.entries)
+        for i0, i1, _ in stretches:
+            entries = {k: x for k, x in entries.items() if not s0[i0] < k <= s0[i1]}
+    peaks = []
+    for i0, i1, x0 in stretches:
+        vals, found = _between(prob, coef, i0, i1, x0, sub)
+        entries.update(found)
+        if not vals.size:
+            continue
+        worst[i0:i1] = vals.max(axis=1)
+        k = vals.argmax(axis=1)
+        rows = np.flatnonzero(vals[np.arange(k.size), k] > 1.0 + tol)
+        idx = i0 + rows
+        peaks.append(s0[idx] + (s0[idx + 1] - s0[idx]) * ((k[rows] + 1) / sub))
+    prob.stats["_between_max"] = float(worst.max()) if worst.size else 0.0
+    peaks = np.concatenate(peaks) if peaks else np.zeros(0)
+    return peaks, BetweenCheck(coef.copy(), s0.copy(), worst, entries)
+
+
+def _changed(prob: Problem, coef: np.ndarray, last: BetweenCheck, tol: float):
+    """The stretches of grid intervals (i0, i1) whose check can differ from ``last``'s, each
+    with the response state at grid point i0, in order of s; None when the shortcut does not
+    apply (other knots, a grid point lost, a peak of the last check outside them).
+
+    A stretch covers a run of control points that changed (their supports) or a point the
+    grid gained, and CHECK_MEMORY loop memories after it (:attr:`Problem.memory_s`). It
+    starts at the last grid point before it where the last check kept the state it found,
+    along the same feed as now; stretches that meet are joined."""
+    s0, knots = prob.geom.s, prob.knots
+    if last.coef.shape != coef.shape or not np.all(np.isin(last.s, s0)):
+        return None
+    n_int = s0.size - 1
+    moved = np.flatnonzero(last.coef != coef)
+    runs = np.split(moved, np.flatnonzero(np.diff(moved) > 1) + 1) if moved.size else []
+    ranges = [(knots[r[0]], knots[min(r[-1] + FEED_DEGREE + 1, knots.size - 1)]) for r in runs]
+    ranges += [(x, x) for x in s0[~np.isin(s0, last.s)]]
+    if not ranges:
+        return []
+    kept = np.array(sorted(last.entries))
+    out = []
+    for lo, hi in sorted(ranges):
+        start = float(kept[np.searchsorted(kept, lo, side="right") - 1])
+        i0 = int(np.searchsorted(s0, start))
+        g = min(int(np.searchsorted(s0, hi, side="left")), n_int)
+        end = prob.index_after(coef, g, CHECK_MEMORY * prob.memory_s) if prob.memory_s > 0 else g
+        i1 = min(max(end, g) + 1, n_int)
+        if out and i0 <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], i1), out[-1][2])
+        else:
+            out.append((i0, i1, last.entries[start]))
+    # the last check's peaks all lie inside (it found them, and they joined this grid)
+    inside = np.zeros(n_int, dtype=bool)
+    for i0, i1, _ in out:
+        inside[i0:i1] = True
+    pos = np.minimum(np.searchsorted(last.s, s0[:-1]), last.worst.size - 1)
+    if np.any(last.worst[pos[~inside]] > 1.0 + tol):
+        return None
+    return out
+
+
+def _between(prob: Problem, coef: np.ndarray, i0: int, i1: int, x0, sub: int):
+    """Ratios (i1 - i0, sub - 1) at the points between grid points i..i+1, i0 <= i < i1,
+    from the response state x0 at grid point i0 (rest where i0 = 0); and the states at its
+    pieces' starts and every ENTRY_EVERY-th grid point (grid s -> state)."""
     from .constraints import kinematic
 
     s0 = prob.geom.s
     t = np.arange(1, sub) / sub
-    s = (s0[:-1, None] + np.diff(s0)[:, None] * t).ravel()
     path, machine, cap, _, c_start, _ = prob.setup_args
-    worst = np.empty((s0.size - 1, sub - 1))
+    vals = np.empty((i1 - i0, sub - 1))
     local = [c for c in prob.constraints if not getattr(c, "nonlocal_", False)]
     nonlocal_ = prob.nonlocal_constraints
-    x0 = None
+    entries = {float(s0[i0]): x0}
     # In pieces of the grid (the denser grid's geometry and ratios of a long segment at once
     # would take gigabytes): each piece's grid points and the points between them, the
     # response model carried from the last piece's final state.
-    for a in range(0, s0.size - 1, BETWEEN_PIECE):
-        b = min(s0.size - 1, a + BETWEEN_PIECE)
-        s_piece = np.concatenate([np.column_stack([s0[a:b], s[a * (sub - 1): b * (sub - 1)].reshape(-1, sub - 1)]
-                                                  ).ravel(), s0[b:b + 1]])
-        capv = cap(s_piece) if callable(cap) else np.broadcast_to(cap, s_piece.shape)
-        geom = grid_geometry(path, machine, s_piece, capv, c_start=c_start)
+    for a in range(i0, i1, BETWEEN_PIECE):
+        b = min(i1, a + BETWEEN_PIECE)
+        # the geometry reaches BETWEEN_MARGIN intervals past the piece's ends, so that a point
+        # near them sees the path's bend and turn beyond them as the whole grid's would
+        ea, eb = max(a - BETWEEN_MARGIN, 0), min(b + BETWEEN_MARGIN, s0.size - 1)
+        between = s0[ea:eb, None] + np.diff(s0[ea:eb + 1])[:, None] * t
+        s_ext = np.concatenate([np.column_stack([s0[ea:eb], between]).ravel(), s0[eb:eb + 1]])
+        capv = cap(s_ext) if callable(cap) else np.broadcast_to(cap, s_ext.shape)
+        geom = grid_geometry(path, machine, s_ext, capv, c_start=c_start).subset(
+            np.arange((a - ea) * sub, (b - ea) * sub + 1))
+        s_piece = geom.s
         for name in ("scale_position", "scale_orientation", "scale_drive"):
             # the guarantee loop's local scales hold between grid points as at their neighbours
             scale = getattr(prob.geom, name)
@@ -66,18 +171,19 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB,
         rs = [c.ratios(geom, kin) for c in local]
         if nonlocal_:
             resp = nonlocal_[0].response
-            last = b == s0.size - 1
-            x, _ = resp.states(geom.s, h, h1, kin, x0, a == 0, last)
+            end = b == s0.size - 1
+            x, _ = resp.states(geom.s, h, h1, kin, x0, a == 0, end)
             e = resp.errors(x, kin, geom.q, prob.geom.q[0])
-            tail = resp.tail(x[-1], geom.q[-1] - prob.geom.q[0]) if last else None
+            tail = resp.tail(x[-1], geom.q[-1] - prob.geom.q[0]) if end else None
             rs += [c.map_errors(geom, e, tail=tail) for c in nonlocal_]
-            x0 = x[-1]
+            # (grid point g is row (g - a) * sub of the piece's states)
+            for g in range(-(-a // ENTRY_EVERY) * ENTRY_EVERY, b + 1, ENTRY_EVERY):
+                entries[float(s0[g])] = x[(g - a) * sub].copy()
+            x0 = x[-1].copy()
+            entries[float(s0[b])] = x0
         w = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
-        worst[a:b] = w[:-1].reshape(-1, sub)[:, 1:]
-    prob.stats["_between_max"] = float(worst.max()) if worst.size else 0.0
-    k = worst.argmax(axis=1)
-    rows = np.flatnonzero(worst[np.arange(k.size), k] > 1.0 + tol)
-    return s.reshape(-1, sub - 1)[rows, k[rows]]
+        vals[a - i0:b - i0] = w[:-1].reshape(-1, sub)[:, 1:]
+    return vals, entries
 
 
 def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray | None:
@@ -125,7 +231,7 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
     largest ratio left between grid points either way.
     """
     stats = prob.stats
-    peaks = between_grid_peaks(prob, coef)
+    peaks, check = between_grid_peaks(prob, coef)
     for _ in range(rounds):
         if peaks.size == 0:
             break
@@ -146,7 +252,7 @@ def refine(prob: Problem, coef: np.ndarray, rounds: int = REFINE_ROUNDS, max_ite
             break
         stats["refined_points"] = stats.get("refined_points", 0) + int(peaks.size)
         prob, coef = cand, solve(cand, trial, max_iter=max_iter, only=only, sweeps=1)
-        peaks = between_grid_peaks(prob, coef)
+        peaks, check = between_grid_peaks(prob, coef, last=check)
     # what the last check found, on the schedule kept
     stats["between_grid_max_ratio"] = stats.pop("_between_max")
     return prob, coef
