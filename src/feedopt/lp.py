@@ -35,6 +35,8 @@ class WindowLP:
     def __init__(self):
         self.highs = highspy.Highs()
         self.highs.setOptionValue("output_flag", False)
+        # (the serial dual simplex: no thread pool of HiGHS's beside the --jobs processes)
+        self.highs.setOptionValue("threads", 1)
         # presolve of a 60-column LP costs more than it saves, and would discard the basis
         self.highs.setOptionValue("presolve", "off")
         self._basis = None
