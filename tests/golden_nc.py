@@ -11,7 +11,7 @@ time 1.952 s against 1.948 s, 2.1e-3 apart). What must not differ is checked exa
   (integers exact, decimals within the cycle-time tolerance: the header's predicted times).
 
 The numbers are compared within a tolerance derived from the optimizer's convergence test
-(``feedopt.optimize.solve``): a solve stops once a sweep over its windows gains less than
+(``feedopt.slp.solve``): a solve stops once a sweep over its windows gains less than
 ``5 * tol`` of the cycle time (``tol`` = 2e-4, the SLP's relative cycle-time tolerance), so two
 runs whose arithmetic differs in the last bits may stop up to that far apart. A schedule goes
 through 1 + ``REFINE_ROUNDS`` (optimize.refine) + ``verify_rounds`` (the guarantee loop) such
@@ -39,11 +39,11 @@ import os
 import re
 from pathlib import Path
 
-from feedopt.optimize import solve
+from feedopt.slp import solve
 from feedopt.refine import REFINE_ROUNDS
 from feedopt.pipeline import RunOptions
 
-#: the SLP's relative cycle-time tolerance (optimize.solve's ``tol``)
+#: the SLP's relative cycle-time tolerance (slp.solve's ``tol``)
 SLP_TOL = inspect.signature(solve).parameters["tol"].default
 #: a solve stops when a sweep gains less than this fraction of the cycle time
 SWEEP_TOL = 5 * SLP_TOL

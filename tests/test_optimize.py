@@ -184,7 +184,8 @@ def _dense_worst(prob, coef, per_interval=10):
 
 def test_limits_hold_between_grid_points_after_refinement():
     from feedopt.io.csv import read_csv
-    from feedopt.optimize import setup, solve
+    from feedopt.optimize import setup
+    from feedopt.slp import solve
     from feedopt.start import initial_feed
     from feedopt.refine import refine
     from feedopt.pipeline import fit_segments
@@ -237,7 +238,7 @@ def test_linearised_rows_reach_the_limit_along_a_ray(family, degree):
     # J d <= room with J = degree * r the derivative along the ray, allows exactly that step
     from feedopt.constraints import build_constraints
     from feedopt.machine import load_machine
-    from feedopt.optimize import _room
+    from feedopt.slp import _room
 
     cons = build_constraints(load_machine(ROOT / "configs" / "thesis-5axis-ac.yaml"))
     assert {c.family: c.degree for c in cons}[family] == pytest.approx(degree)
@@ -356,6 +357,7 @@ def test_lifted_start_is_feasible_faster_and_leads_the_slp_to_the_same_time():
     # towards LIFT_TARGET, feasible on the grid and on a grid ten times finer, and the SLP
     # from it ends where the SLP from the start does, in fewer LPs
     from feedopt import optimize as opt
+    from feedopt import slp
     from feedopt.io.csv import read_csv
     from feedopt.machine import load_machine
     from feedopt.pipeline import fit_segments
@@ -369,9 +371,9 @@ def test_lifted_start_is_feasible_faster_and_leads_the_slp_to_the_same_time():
     assert prob.time(up)[0] < 0.7 * prob.time(start)[0]
     assert prob.max_ratio(up) <= 1.0 and _dense_worst(prob, up) <= 1.0
     assert np.median(prob.pointwise_worst(up)) >= 0.7 > np.median(prob.pointwise_worst(start))
-    a = opt.solve(prob, start, sweeps=1)
+    a = slp.solve(prob, start, sweeps=1)
     lp_start = prob.stats["lp"]
-    b = opt.solve(prob, up, sweeps=1)
+    b = slp.solve(prob, up, sweeps=1)
     assert prob.stats["lp"] - lp_start < lp_start
     assert prob.time(b)[0] == pytest.approx(prob.time(a)[0], rel=1e-3)
     assert prob.max_ratio(b) <= 1.0

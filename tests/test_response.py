@@ -9,6 +9,7 @@ import pytest
 from scipy import signal
 
 from feedopt import optimize as opt
+from feedopt import slp
 from feedopt.constraints import kinematic
 from feedopt.feed import FeedSpline, feed_knots, feed_time_law
 from feedopt.machine import load_machine
@@ -129,7 +130,7 @@ def test_window_sensitivities_against_finite_differences(blade_problem):
     # the first window, one inside, and the last (its end carries the overshoot after the stop)
     for lo in (0, prob.n_coef // 2, prob.n_coef - 60):
         hi = min(lo + 60, prob.n_coef)
-        win = opt._Window(prob, lo, hi, coef)
+        win = slp._Window(prob, lo, hi, coef)
         rs = [r for r in win.ratios(coef, jac=True) if r.jac is not None]
         assert {r.names[0] for r in rs} == {"contour_position", "contour_orientation"}
         if hi == prob.n_coef:
@@ -150,7 +151,7 @@ def test_window_values_continue_the_whole_segment(blade_problem):
     # a window started from the state at its entry gives the whole segment's values
     prob, coef = blade_problem
     full = {r.names[0]: r.value[:, 0] for r in prob.ratios(coef) if r.names[0].startswith("contour")}
-    win = opt._Window(prob, prob.n_coef // 3, prob.n_coef // 3 + 60, coef)
+    win = slp._Window(prob, prob.n_coef // 3, prob.n_coef // 3 + 60, coef)
     for r in win.ratios(coef):
         if r.names[0] in full:
             assert np.allclose(r.value[:, 0], full[r.names[0]][win.g], rtol=1e-9, atol=1e-12)
@@ -255,7 +256,7 @@ def test_axes_given_only_as_tracking_keep_the_series_inside_the_response_model(b
     e = resp.errors(x, kin, prob.geom.q, prob.geom.q[0])
     K = m.axes[4].K
     assert np.allclose(e[:, 4], K[0] * kin.v[0][:, 4] + K[1] * kin.a[0][:, 4] + K[2] * kin.j[0][:, 4])
-    win = opt._Window(prob, 40, 100, coef)
+    win = slp._Window(prob, 40, 100, coef)
     for r in (r for r in win.ratios(coef, jac=True) if r.jac is not None):
         for c in (3, 30):
             d = 1e-6 * coef[40 + c]

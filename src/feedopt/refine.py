@@ -15,7 +15,8 @@ from .feed import FEED_DEGREE, FeedSpline, basis_matrices
 from .geometry import grid_geometry
 from .knots import split_by_time
 from .machine import Machine
-from .optimize import _GL_X, Problem, _support_min, rebuilt, setup, solve
+from .optimize import _GL_X, Problem, _support_min, rebuilt, setup
+from .slp import solve
 from .start import initial_feed, lift
 from .path import PathSpline
 

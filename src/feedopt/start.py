@@ -1,5 +1,5 @@
 """The optimizer's feasible start: each grid point's quasi-static feed cap, graded from rest
-at both ends, then lifted towards the limits where it runs far below them (optimize.solve's
+at both ends, then lifted towards the limits where it runs far below them (slp.solve's
 first iterate).
 """
 from __future__ import annotations

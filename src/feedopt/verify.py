@@ -263,7 +263,8 @@ def guarantee(machine: Machine, scheds: list, rounds_max: int = 6,
     figures and the simulations of the schedule kept.
     """
     from .feed import FeedSpline
-    from .optimize import GRID_PER_SPAN, _support_min, restore, solve
+    from .optimize import GRID_PER_SPAN, _support_min, restore
+    from .slp import solve
 
     unverified = float(sum(sc.duration_s for sc in scheds))
     ver = verify_schedules(machine, scheds, end_overshoot_limit_mm, first_sims)
