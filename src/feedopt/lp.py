@@ -40,8 +40,8 @@ class WindowLP:
         # presolve of a 60-column LP costs more than it saves, and would discard the basis
         self.highs.setOptionValue("presolve", "off")
         self._basis = None
-        #: simplex iterations, LPs and warm starts, for the optimizer's statistics
-        self.iterations = self.solves = self.warm = 0
+        #: simplex iterations and warm starts, for the optimizer's statistics
+        self.iterations = self.warm = 0
 
     def solve(self, cost: np.ndarray, A: sparse.csr_matrix | None, b: np.ndarray | None,
               bounds: np.ndarray, keys: np.ndarray | None) -> np.ndarray | None:
@@ -62,7 +62,6 @@ class WindowLP:
         if warm and not ok:
             h.clearSolver()
             ok = self._run()
-        self.solves += 1
         self.warm += bool(warm)
         if not ok:
             self._basis = None

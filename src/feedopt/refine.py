@@ -73,7 +73,7 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB, t
         stretches = [(0, n_int, None)]
     else:
         # outside the stretches the intervals and the states are the last check's
-        worst[:] = last.worst[np.minimum(np.searchsorted(last.s, s0[:-1]), last.worst.size - 1)]
+        worst[:] = _last_worst(last, s0)
         entries = dict(last.entries)
         for i0, i1, _ in stretches:
             entries = {k: x for k, x in entries.items() if not s0[i0] < k <= s0[i1]}
@@ -128,10 +128,15 @@ def _changed(prob: Problem, coef: np.ndarray, last: BetweenCheck, tol: float):
     inside = np.zeros(n_int, dtype=bool)
     for i0, i1, _ in out:
         inside[i0:i1] = True
-    pos = np.minimum(np.searchsorted(last.s, s0[:-1]), last.worst.size - 1)
-    if np.any(last.worst[pos[~inside]] > 1.0 + tol):
+    if np.any(_last_worst(last, s0)[~inside] > 1.0 + tol):
         return None
     return out
+
+
+def _last_worst(last: BetweenCheck, s0: np.ndarray) -> np.ndarray:
+    """The last check's largest ratio in each interval of the grid s0 (that grid with points
+    added: an interval split since gets the value of the one it was split from)."""
+    return last.worst[np.minimum(np.searchsorted(last.s, s0[:-1], side="right") - 1, last.worst.size - 1)]
 
 
 def _between(prob: Problem, coef: np.ndarray, i0: int, i1: int, x0, sub: int):

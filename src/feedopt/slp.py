@@ -122,7 +122,9 @@ class _Window:
 
     def rows(self, rs, threshold, forced):
         """Linearised rows of the limits near binding: at the uniform grid points, where a
-        ratio peaks between them, and where an earlier step broke a limit (``forced``)."""
+        ratio peaks between them, and where an earlier step broke a limit (``forced``).
+        Returns A (csr), b and each row's key (its constraint, component, sign and grid point:
+        the window's LPs match their rows by it, lp.py), or three Nones without a row."""
         vals, starts, rhs, keys = [], [], [], []
         dense, dense_rhs, dense_keys = [], [], []
         B0, B1, B2 = self.band
@@ -133,6 +135,7 @@ class _Window:
             for m in range(r.value.shape[1]):
                 y = r.value[:, m]
                 for sign in ((1.0, -1.0) if r.signed else (1.0,)):
+                    # (a ratio has fewer than 256 components, a grid fewer than 2^32 points)
                     key0 = ((ci * 256 + m) * 2 + (sign < 0)) << 32
                     z = sign * y
                     # Between the uniform points the path's own points only add a row where
