@@ -190,7 +190,7 @@ def test_non_orthogonal_chain_is_refused_for_the_inverse():
 def test_pole_crossing_plan_on_new_presets(kind):
     # the tool axis passes straight through the spin axis (the pole); the plan switches the
     # tilt's sign there, so both rotaries stay continuous, as on the A-C table (MODEL.md)
-    from feedopt.kinematics import plan_branches
+    from feedopt.branches import plan_branches
 
     kin = Kinematics(kind, chain=preset_chain(kind, **GEOMETRY))
     th = np.linspace(-0.4, 0.4, 31)
@@ -295,7 +295,7 @@ def test_xyzac_trt_as_a_chain():
 def test_tilt_travel_picks_the_branch_and_forces_a_flip(kind):
     # the tilt's travel only holds the negative side of the pole (readings below tilt_zero):
     # the plan starts there and, at the crossing, turns the spin half a turn instead of switching
-    from feedopt.kinematics import plan_branches
+    from feedopt.branches import plan_branches
 
     base = Kinematics(kind)
     tz = base.tilt_zero

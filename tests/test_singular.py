@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from feedopt.kinematics import Kinematics, axes_jet, plan_branches
+from feedopt.branches import plan_branches
+from feedopt.kinematics import Kinematics, axes_jet
 from feedopt.machine import load_machine
 from feedopt.path import fit_path
 from feedopt.pipeline import RunOptions, run

@@ -10,7 +10,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .kinematics import BranchPlan, axes_jet
+from .branches import BranchPlan
+from .kinematics import axes_jet
 from .machine import Machine
 from .path import PathSpline
 

@@ -22,7 +22,8 @@ from .io.reports import write_outputs
 from .scheduling import schedule_all, segment_blocks
 from .workers import start_workers, stop_workers
 from .verify import block_maxima, guarantee
-from .kinematics import axes_jet, plan_branches
+from .branches import plan_branches
+from .kinematics import axes_jet
 from .machine import Machine, load_machine, with_contour_model, with_tracking_model
 from .path import PathSpline, corner_indices, fit_path, polyline_deviation
 from .toolpath import FEED, Toolpath

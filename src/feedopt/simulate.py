@@ -404,7 +404,7 @@ class _AxesTable:
     PIECE_ROWS = 40_000
 
     def __init__(self, machine: Machine, path: PathSpline, c_start, per_mm: float):
-        from .kinematics import BranchPlan
+        from .branches import BranchPlan
 
         self.kin, self.path, self.c_start = machine.kinematics, path, c_start
         self.s_all = table_points(path, c_start, per_mm)
