@@ -4,7 +4,8 @@ verified run, and `run --jobs` on a program of several segments. Prints tables o
     python benchmarks/scale.py                 # wound 5-axis paths of 1k and 8k CL points
     python benchmarks/scale.py --big           # also 60k points (tens of minutes)
     python benchmarks/scale.py --shared        # also the public toolpaths in ../shared/data
-    python benchmarks/scale.py --jobs-only     # only the --jobs table
+                                               # (and the --jobs table on those of many segments)
+    python benchmarks/scale.py --jobs-only     # only the --jobs table (with --shared: and on the public programs)
 
 Every case runs in a fresh Python process, so its peak RSS (resource.getrusage) is its own.
 """
@@ -112,11 +113,29 @@ def scale_table(sizes, shared: bool) -> None:
     print()
 
 
-def jobs_table(n_points: int = 2000, passes: int = 4, repeats: int = 3) -> None:
-    print(f"## `run --jobs N` on a program of {passes} passes joined by rapids ({n_points} CL points)")
-    print(f"(one and two jobs alternated {repeats} times: this machine's wall times vary by 20% from run "
-          "to run; the speed-up is of the medians)")
-    print(f"{'jobs':>4} {'median s':>8} {'runs s':>22} {'speed-up':>8} {'outputs (sha256 of every file)':>30}")
+def _jobs_rows(label: str, src: Path, machine: Path, out: Path, repeats: int) -> None:
+    walls, digests, rounds, spans = {1: [], 2: []}, {1: set(), 2: set()}, {}, None
+    for _ in range(repeats):
+        for jobs in (1, 2):
+            t0 = time.perf_counter()
+            r = run_case(src, machine, out, jobs)
+            walls[jobs].append(time.perf_counter() - t0)
+            digests[jobs].add(_digest(out))
+            rounds[jobs], spans = r["rounds"], r["spans"]
+            for f in out.iterdir():
+                f.unlink()
+    med = {j: sorted(w)[len(w) // 2] for j, w in walls.items()}
+    for jobs in (1, 2):
+        runs = " ".join(f"{w:.1f}" for w in walls[jobs])
+        print(f"{label:34} {spans:5d} {jobs:4d} {med[jobs]:8.1f} {runs:>22} {med[1] / med[jobs]:8.2f} "
+              f"{' '.join(sorted(digests[jobs])):>14}  (guarantee rounds: {rounds[jobs]})", flush=True)
+
+
+def jobs_table(shared: bool = False, n_points: int = 2000, passes: int = 4, repeats: int = 3) -> None:
+    print("## `run --jobs N` on programs of several segments: one and two jobs")
+    print(f"(alternated {repeats} times: this machine's wall times vary by 20% from run to run; the "
+          "speed-up is of the medians; outputs: sha256 of every file written, one per distinct result)")
+    print(f"{'program':34} {'spans':>5} {'jobs':>4} {'median s':>8} {'runs s':>22} {'speed-up':>8} {'outputs':>14}")
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         P, O = wound_5axis(n_points)
@@ -124,21 +143,15 @@ def jobs_table(n_points: int = 2000, passes: int = 4, repeats: int = 3) -> None:
         src = write_ngc_passes(d / "passes.ngc", [(P[i * k:(i + 1) * k], O[i * k:(i + 1) * k])
                                                   for i in range(passes)], AC)
         out = d / "out"  # (the summary names the files it wrote: one directory for both)
-        walls, digests, rounds = {1: [], 2: []}, {1: set(), 2: set()}, {}
-        for _ in range(repeats):
-            for jobs in (1, 2):
-                t0 = time.perf_counter()
-                r = run_case(src, AC, out, jobs)
-                walls[jobs].append(time.perf_counter() - t0)
-                digests[jobs].add(_digest(out))
-                rounds[jobs] = r["rounds"]
-                for f in out.iterdir():
-                    f.unlink()
-        med = {j: sorted(w)[len(w) // 2] for j, w in walls.items()}
-        for jobs in (1, 2):
-            runs = " ".join(f"{w:.1f}" for w in walls[jobs])
-            print(f"{jobs:4d} {med[jobs]:8.1f} {runs:>22} {med[1] / med[jobs]:8.2f} {' '.join(sorted(digests[jobs])):>30}"
-                  f"  (guarantee rounds: {rounds[jobs]})", flush=True)
+        cases = [(f"{passes} wound passes, {n_points} CL pts", src, AC)]
+        if shared and SHARED.is_dir():
+            # the public programs of many segments (the fan's CSV is one)
+            for name, machine in (("aamorim_telemecanique_tilt_support1_3plus2.apt", AC),
+                                  ("linuxcnc_boat_xyzbc_trt.ngc", BC)):
+                if (SHARED / name).exists():
+                    cases.append((name[:34], SHARED / name, machine))
+        for label, path, machine in cases:
+            _jobs_rows(label, path, machine, out, repeats)
     print()
 
 
@@ -150,7 +163,7 @@ def main() -> None:
     a = ap.parse_args()
     if not a.jobs_only:
         scale_table((1000, 8000) + ((60000,) if a.big else ()), a.shared)
-    jobs_table()
+    jobs_table(a.shared)
 
 
 if __name__ == "__main__":
