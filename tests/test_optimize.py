@@ -403,7 +403,7 @@ def test_contour_feed_cap_against_every_rung_run_in_full():
     for f in ladder:  # every rung, run along the whole segment
         e, _ = pos.segment_errors(g, np.full(g.s.shape, f ** 1.5), z, z)
         for c in eps:
-            eps[c].append(c._normal(g, e)[0])
+            eps[c].append(c.normal(g, e)[0])
     held = np.all([np.array(v) <= c.limit for c, v in eps.items()], axis=0)
     assert not held[0].all() and held[-1].all()  # the ladder's stop is not at its first rung
     full = cap_in

@@ -319,7 +319,7 @@ def test_a_grid_point_at_a_cusp_takes_the_direction_the_axis_arrived_in(tmp_path
     E = np.tile(0.5e-3 * u, (grid.size, 1))
     e = np.einsum("nki,ni->nk", np.linalg.pinv(g.JO), E)
     c = ResponseContour("orientation", m, None)
-    eps = c._normal(g, e)[0]
+    eps = c.normal(g, e)[0]
     assert eps[3] < 0.02 * 0.5e-3, eps
     # and what the cusp's point predicts is in line with its neighbours'
     assert eps[3] <= max(eps[2], eps[4]), eps
@@ -353,7 +353,7 @@ def test_a_lag_along_a_bending_path_is_off_it_by_half_the_lag_squared_times_the_
     def contour(kind, E):
         J = g.JP if kind == "position" else g.JO
         e = np.einsum("nki,ni->nk", np.linalg.pinv(J), E)
-        return ResponseContour(kind, m, None)._normal(g, e)[0]
+        return ResponseContour(kind, m, None).normal(g, e)[0]
 
     ell = 0.05
     eps = contour("position", ell * g.tangent)

@@ -290,7 +290,7 @@ class ResponseContour(ContourError):
         super().__init__(kind, machine)
         self.response = response
 
-    def _normal(self, geom: GridGeometry, e: np.ndarray):
+    def normal(self, geom: GridGeometry, e: np.ndarray):
         r"""Contour error (n,) of axis errors e (n, k), its gradient with respect to the
         workpiece-frame error (n, 3), and the Jacobian.
 
@@ -329,21 +329,23 @@ class ResponseContour(ContourError):
         return eps, np.where(eps[:, None] > 0, g / np.where(eps > 0, eps, 1.0)[:, None], 0.0), J
 
     def map_errors(self, geom: GridGeometry, e: np.ndarray, dE: np.ndarray | None = None,
-                   tail: tuple | None = None) -> Ratios:
+                   tail: tuple | None = None, normal: tuple | None = None) -> Ratios:
         """Ratios from axis errors e (n, k) and, if given, their sensitivities dE (n, nw, k).
 
         ``tail`` (errors (T, k), sensitivities (T, nw, k) or None) are the axis errors after
         the segment's stop: the last grid point (the end, at rest) takes the largest of its
-        own error and theirs, seen in the end point's frame as the simulation sees them."""
-        eps, N0, J = self._normal(geom, e)
+        own error and theirs, seen in the end point's frame as the simulation sees them.
+        ``normal``: :meth:`normal` of these errors, where the caller has it already."""
+        eps, N0, J = self.normal(geom, e) if normal is None else normal
         jac = None
         if dE is not None:
             jac = self._jac(eps, N0, J, dE)
         if tail is not None:
             e_t, dE_t = tail
-            eps_t, N0_t, J_t = self._normal(geom.subset(np.full(e_t.shape[0], eps.size - 1)), e_t)
+            eps_t, N0_t, J_t = self.normal(geom.subset(np.full(e_t.shape[0], eps.size - 1)), e_t)
             k = int(np.argmax(eps_t))
             if eps_t[k] > eps[-1]:
+                eps = eps.copy()  # (a caller's ``normal`` stays as it was)
                 eps[-1] = eps_t[k]
                 if jac is not None:
                     jac[-1] = self._jac(eps_t[k:k + 1], N0_t[k:k + 1], J_t[k:k + 1], dE_t[k:k + 1])[0]
@@ -388,7 +390,7 @@ class ResponseContour(ContourError):
         h = np.maximum(f, 0.0) ** 1.5
         z = np.zeros_like(h)
         e, _ = self.segment_errors(geom, h, z, z)
-        return self._normal(geom, e)[0]
+        return self.normal(geom, e)[0]
 
     def feed_cap(self, geom: GridGeometry, cap: np.ndarray, limit: float, also=()) -> np.ndarray:
         r"""Largest feed <= cap (n,) at every grid point whose error stays within ``limit``
@@ -416,7 +418,7 @@ class ResponseContour(ContourError):
         for f in ladder:
             e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
             for k, (c, _) in enumerate(pairs):
-                eps[k].append(c._normal(geom, e)[0])
+                eps[k].append(c.normal(geom, e)[0])
             held.append(all(bool(np.all(ek[-1] <= lim)) for ek, (_, lim) in zip(eps, pairs)))
             if len(held) >= 2 and held[-1] and held[-2]:
                 # Every point holds at two rungs in a row: the rungs below are taken to hold

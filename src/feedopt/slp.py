@@ -68,27 +68,34 @@ class _Window:
         ones carry their dense Jacobian over the window's control points."""
         from .constraints import kinematic
 
-        h, h1, h2 = (_band_eval(B, self.start, coef) for B in self.band)
-        h = np.maximum(h, 0.0)
-        kin = kinematic(self.geom, h, h1, h2)
-        out = [c.ratios(self.geom, kin) for c in self.prob.constraints if not getattr(c, "nonlocal_", False)]
-        if self.nonlocal_:
-            resp = self.nonlocal_[0].response
-            # A trial that is accepted is linearised next: keep what its evaluation computed
-            # (the states' partials cost little beside the states themselves).
-            key = coef[self.cols].tobytes()
-            if self._last is not None and self._last[0] == key:
-                x, aux = self._last[1]
-            else:
+        # A trial that is accepted is linearised next: keep what its evaluation computed (the
+        # local ratios carry their partials anyway, and the states' partials cost little
+        # beside the states themselves), so the linearisation adds only the Jacobians.
+        key = coef[self.cols].tobytes()
+        if self._last is not None and self._last[0] == key:
+            _, kin, local, model = self._last
+        else:
+            h, h1, h2 = (_band_eval(B, self.start, coef) for B in self.band)
+            h = np.maximum(h, 0.0)
+            kin = kinematic(self.geom, h, h1, h2)
+            local = [c.ratios(self.geom, kin) for c in self.prob.constraints if not getattr(c, "nonlocal_", False)]
+            model = None
+            if self.nonlocal_:
+                resp = self.nonlocal_[0].response
                 x, aux = resp.states(self.geom.s, h, h1, kin, self.x_entry, self.at_start, self.at_end, want=True)
-                self._last = (key, (x, aux))
-            e = resp.errors(x, kin, self.geom.q, self.q_start)
+                e = resp.errors(x, kin, self.geom.q, self.q_start)
+                model = (x, aux, e, [c.normal(self.geom, e) for c in self.nonlocal_])
+            self._last = (key, kin, local, model)
+        out = list(local)
+        if model is not None:
+            resp = self.nonlocal_[0].response
+            x, aux, e, normals = model
             dE = resp.sensitivities(aux, x, kin, self.band, self.start, self.lo, self.hi - self.lo) if jac else None
             tail = None
             if self.at_end:
                 tail = resp.tail(x[-1], self.geom.q[-1] - self.q_start,
                                  resp.last_state_sensitivity if jac else None)
-            out += [c.map_errors(self.geom, e, dE, tail) for c in self.nonlocal_]
+            out += [c.map_errors(self.geom, e, dE, tail, nm) for c, nm in zip(self.nonlocal_, normals)]
         return out
 
     def worst(self, coef) -> float:
