@@ -145,8 +145,9 @@ def jobs_table(shared: bool = False, n_points: int = 2000, passes: int = 4, repe
         out = d / "out"  # (the summary names the files it wrote: one directory for both)
         cases = [(f"{passes} wound passes, {n_points} CL pts", src, AC)]
         if shared and SHARED.is_dir():
-            # the public programs of many segments (the fan's CSV is one)
-            for name, machine in (("aamorim_telemecanique_tilt_support1_3plus2.apt", AC),
+            # the public programs of many spans (the fan's one pass splits at its corners)
+            for name, machine in (("ijms2021_fan_shaped_5axis_toolposes.csv", AC),
+                                  ("aamorim_telemecanique_tilt_support1_3plus2.apt", AC),
                                   ("linuxcnc_boat_xyzbc_trt.ngc", BC)):
                 if (SHARED / name).exists():
                     cases.append((name[:34], SHARED / name, machine))

@@ -414,19 +414,20 @@ class ResponseContour(ContourError):
         pairs = [(self, limit)] + list(also)
         eps = [[] for _ in pairs]
         z = np.zeros_like(cap)
-        held = []
+        in_a_row = 0  # rungs in a row at which every point holds
         for f in ladder:
             e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
             for k, (c, _) in enumerate(pairs):
                 eps[k].append(c.normal(geom, e)[0])
-            held.append(all(bool(np.all(ek[-1] <= lim)) for ek, (_, lim) in zip(eps, pairs)))
-            if len(held) >= 2 and held[-1] and held[-2]:
+            holds = all(bool(np.all(ek[-1] <= lim)) for ek, (_, lim) in zip(eps, pairs))
+            in_a_row = in_a_row + 1 if holds else 0
+            if in_a_row == 2:
                 # Every point holds at two rungs in a row: the rungs below are taken to hold
                 # as well (the error falls with the feed but for a loop's resonance, and no
                 # bundled or public input has had a point break a lower rung after two).
                 # The start built on these caps is checked on the grid all the same.
                 break
-        ladder = ladder[:len(held)]
+        ladder = ladder[:len(eps[0])]
         for (c, lim), ek in zip(pairs, eps):
             cap = np.minimum(cap, _ladder_cap(ladder, np.stack(ek), lim, cap))
         return cap
