@@ -234,6 +234,51 @@ def test_chunks_and_bins_keep_the_full_rate_maxima():
     assert one.contour_mm.size == -(-one.n_samples // B)
 
 
+def test_bins_near_the_largest_error_hold_their_full_rate_maxima():
+    # a smooth error with peaks, dips, ramps and a tie, binned by probing against every
+    # sample's maximum per bin (brute force): the bins near the largest and the largest itself
+    # are exact, every other bin holds its probe (none more than its own maximum)
+    from feedopt.simulate import PROBE_NEAR_MAX, _by_bins, _probes, pool_max
+
+    i = np.arange(4003)
+    # (within a few percent of the largest nearly everywhere, as a time-optimal feed leaves it)
+    f = 1.0 + 0.01 * np.sin(2 * np.pi * i / 157) + 0.002 * np.sin(2 * np.pi * i / 41 + 1.0) + 2e-6 * i
+    f[:600] *= np.linspace(0.5, 1.0, 600)  # a ramp up from far below
+    f[2500:2700] = f[2500]  # a stretch of ties
+    measured = []
+
+    def errors(idx):
+        measured.append(idx.size)
+        return f[idx], i[idx] * 1.0
+
+    B = 5
+    val, arg = _by_bins(f.size, B, errors)
+    key = f[_probes(f.size, B)]
+    hot = key >= (1.0 - PROBE_NEAR_MAX) * key.max()
+    assert 0.1 < hot.mean() < 0.9
+    got, want = pool_max(val, B), pool_max(f, B)
+    np.testing.assert_array_equal(got[hot], want[hot])
+    assert np.all(got <= want)
+    np.testing.assert_array_equal(got[~hot], key[~hot])
+    assert val.max() == f.max()
+    np.testing.assert_array_equal(f[arg.astype(int)], val)  # each value is its own sample's
+    assert sum(measured) < f.size  # (the probes and the bins near the largest alone)
+
+
+def test_probed_simulation_keeps_the_full_rate_maxima_near_the_largest():
+    # the default simulation against one that measures every sample (probe=False)
+    m, sc = _blade_schedule()
+    path, law = sc.segment.path, sc.law
+    probed = simulate_segment(m, path, law, sc.segment.c_start)
+    every = simulate_segment(m, path, law, sc.segment.c_start, probe=False)
+    for name in ("contour_mm", "orientation_rad"):
+        x, y = getattr(probed, name), getattr(every, name)
+        assert x.max() == pytest.approx(y.max(), rel=1e-12)
+        near = y >= 0.99 * y.max()
+        np.testing.assert_allclose(x[near], y[near], rtol=1e-9)
+        assert np.all(x <= y * (1 + 1e-12) + 1e-15)
+
+
 @pytest.mark.parametrize("case", ["thesis", "underdamped", "feedthrough", "repeated"])
 def test_loops_match_a_state_space_zoh_simulation(case):
     # the loops' modal ZOH form against scipy.signal's state-space ZOH run step by step
