@@ -14,7 +14,8 @@ from feedopt.machine import load_machine
 from feedopt.path import fit_path
 from feedopt.pipeline import RunOptions, compute
 from feedopt.verify import guarantee
-from feedopt.simulate import axis_response, closest_points, simulate_segment
+from feedopt.closest import closest_points
+from feedopt.simulate import axis_response, simulate_segment
 
 ROOT = Path(__file__).resolve().parents[1]
 XY = ROOT / "configs" / "thesis-2axis.yaml"
@@ -76,19 +77,19 @@ def test_closest_points_on_a_circle():
 def test_closest_points_from_a_neighbours_point_on_a_circle():
     # the samples near a chunk's largest error start Newton's method from their bin's probe
     # (its closest point moved along as the command moved): two steps reach the analytic point
-    from feedopt.simulate import _closest_points, _Reference
+    from feedopt.closest import Reference, closest_points_near
 
     path = fit_path(np.c_[10 * np.cos(np.linspace(0, 3, 200)), 10 * np.sin(np.linspace(0, 3, 200)), np.zeros(200)],
                     tol_mm=None)
-    ref = _Reference(path, 0.0, path.length_mm, five_axis=False)
+    ref = Reference(path, 0.0, path.length_mm, five_axis=False)
     rng = np.random.default_rng(1)
     ang = rng.uniform(0.2, 2.8, 500)
     rad = 10 + rng.uniform(-0.05, 0.05, 500)
     X = np.c_[rad * np.cos(ang), rad * np.sin(ang), np.zeros(500)]
     # a neighbour 0.2 ms away at 100 mm/s lies 20 um further along
     start = 10 * ang + rng.uniform(-0.02, 0.02, 500)
-    s = _closest_points(ref, X, 10 * ang, np.full(500, 0.5), start=start)
-    scanned = _closest_points(ref, X, 10 * ang, np.full(500, 0.5))
+    s = closest_points_near(ref, X, 10 * ang, np.full(500, 0.5), start=start)
+    scanned = closest_points_near(ref, X, 10 * ang, np.full(500, 0.5))
     assert np.abs(s - 10 * ang).max() < 1e-6
     assert np.abs(s - scanned).max() < 1e-9
 
@@ -145,7 +146,7 @@ def test_verify_command(tmp_path):
 def test_closest_orientation_between_table_samples():
     # the tool axis turns 0.8 rad per mm: a table step of 0.02 mm is 16 mrad, so the
     # closest reference axis has to be found between the table's samples
-    from feedopt.simulate import closest_orientation
+    from feedopt.closest import closest_orientation
 
     s = np.linspace(0.0, 2.0, 201)
     th = 0.3 + 0.8 * s
@@ -164,7 +165,7 @@ def test_closest_orientation_between_table_samples():
 def test_orientation_overshoot_past_the_end_is_not_contour_error():
     # past the final tool axis, turning on by `over` is end overshoot; tilting out of the
     # plane of the turn by `off` stays contour error (as for the tooltip past the end point)
-    from feedopt.simulate import closest_orientation
+    from feedopt.closest import closest_orientation
 
     s = np.linspace(0.0, 2.0, 201)
     th = 0.3 + 0.8 * s
@@ -190,7 +191,8 @@ def _blade_schedule():
 def test_chunks_and_bins_keep_the_full_rate_maxima():
     # the chunked, binned simulation against itself in one chunk at every sample, and the
     # bins' maxima against the full-rate signals computed from the kept axes
-    from feedopt.simulate import BIN_S, bin_samples, closest_orientation
+    from feedopt.closest import closest_orientation
+    from feedopt.simulate import BIN_S, bin_samples
 
     m, sc = _blade_schedule()
     path, law = sc.segment.path, sc.law
