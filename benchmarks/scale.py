@@ -81,6 +81,18 @@ def _digest(outdir: Path) -> str:
     return h.hexdigest()[:12]
 
 
+def _shared_cases() -> list:
+    """(label, file, machine) of the public toolpaths in ../shared/data that are there (all of
+    them programs of many spans: the fan's one pass splits at its corners)."""
+    out = []
+    for name, machine in (("ijms2021_fan_shaped_5axis_toolposes.csv", AC),
+                          ("aamorim_telemecanique_tilt_support1_3plus2.apt", AC),
+                          ("linuxcnc_boat_xyzbc_trt.ngc", BC)):
+        if (SHARED / name).exists():
+            out.append((name[:34], SHARED / name, machine))
+    return out
+
+
 def scale_table(sizes, shared: bool) -> None:
     print("## Default `feedopt run` (verification on) at program sizes, 2 cores, one process per case")
     print("stages: read+fit, optimise (SLP), simulate (first verification), rest of the guarantee loop, "
@@ -94,12 +106,8 @@ def scale_table(sizes, shared: bool) -> None:
         for n in sizes:
             P, O = wound_5axis(n)
             cases.append((f"wound {n}", write_csv(d / f"wound{n}.csv", P, O), AC))
-        if shared and SHARED.is_dir():
-            for name, machine in (("ijms2021_fan_shaped_5axis_toolposes.csv", AC),
-                                  ("aamorim_telemecanique_tilt_support1_3plus2.apt", AC),
-                                  ("linuxcnc_boat_xyzbc_trt.ngc", BC)):
-                if (SHARED / name).exists():
-                    cases.append((name[:34], SHARED / name, machine))
+        if shared:
+            cases += _shared_cases()
         for label, src, machine in cases:
             r = run_case(src, machine, d / "out")
             t = r["timings"]
@@ -144,13 +152,8 @@ def jobs_table(shared: bool = False, n_points: int = 2000, passes: int = 4, repe
                                                   for i in range(passes)], AC)
         out = d / "out"  # (the summary names the files it wrote: one directory for both)
         cases = [(f"{passes} wound passes, {n_points} CL pts", src, AC)]
-        if shared and SHARED.is_dir():
-            # the public programs of many spans (the fan's one pass splits at its corners)
-            for name, machine in (("ijms2021_fan_shaped_5axis_toolposes.csv", AC),
-                                  ("aamorim_telemecanique_tilt_support1_3plus2.apt", AC),
-                                  ("linuxcnc_boat_xyzbc_trt.ngc", BC)):
-                if (SHARED / name).exists():
-                    cases.append((name[:34], SHARED / name, machine))
+        if shared:
+            cases += _shared_cases()
         for label, path, machine in cases:
             _jobs_rows(label, path, machine, out, repeats)
     print()
