@@ -52,6 +52,31 @@ class Problem:
     setup_args: tuple = ()
     #: points added to the grid where a ratio peaked between grid points
     extra_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: for a :meth:`part`: its first grid point's index on the segment's grid, that grid's
+    #: size and the axes at the segment's start (the response model's static terms)
+    grid_offset: int = 0
+    grid_size: int | None = None
+    q_first: np.ndarray | None = None
+
+    @property
+    def n_grid(self) -> int:
+        """Grid points of the whole segment (of which a part holds a stretch)."""
+        return self.geom.s.size if self.grid_size is None else self.grid_size
+
+    @property
+    def first_q(self) -> np.ndarray:
+        """The machine axes at the segment's start."""
+        return self.geom.q[0] if self.q_first is None else self.q_first
+
+    def part(self, g_a: int, g_b: int) -> "Problem":
+        """The problem on grid points g_a..g_b alone, for a stretch of windows solved in another
+        process (slp.py): its grid indices count from g_a; the control points, the quadrature
+        and the feed caps stay the segment's."""
+        idx = np.arange(g_a, g_b + 1)
+        return replace(self, path=None, geom=self.geom.subset(idx), quad_B=None, stats={}, setup_args=(),
+                       band=tuple(B[idx] for B in self.band), band_start=self.band_start[idx],
+                       on_uniform=self.on_uniform[idx], extra_s=np.zeros(0), grid_offset=self.grid_offset + g_a,
+                       grid_size=self.n_grid, q_first=self.first_q)
 
     def jet(self, coef):
         """h, h', h'' on the whole grid."""

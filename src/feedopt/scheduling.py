@@ -13,7 +13,7 @@ from .progress import note
 from .schedule import Schedule, schedule_segment
 from .toolpath import Toolpath
 from .verify import block_maxima
-from .workers import start_workers, worker_env
+from .workers import lend, start_workers, worker_env
 
 # (``opts`` is a pipeline.RunOptions and ``sg`` a pipeline.Segment: the pipeline imports this
 # module, which reads their fields alone)
@@ -120,7 +120,10 @@ def _schedule_parallel(work: list, machine: Machine, opts, simulate: bool, jobs:
             while todo or inflight:
                 if todo:
                     k = todo.pop()
-                    out[k] = _schedule_one(work[k][0], machine, work[k][1], work[k][2], opts, simulate, bopts)
+                    # this process's last segment may use the workers that have no segment left
+                    idle = jobs - 1 - sum(not f.done() for f in inflight) if not todo else 0
+                    with lend(ex, idle):
+                        out[k] = _schedule_one(work[k][0], machine, work[k][1], work[k][2], opts, simulate, bopts)
                     done += 1
                     note(f"scheduling segments: {done} of {len(work)} done ({jobs} processes)", done, len(work))
                     collect([f for f in inflight if f.done()])
@@ -146,9 +149,11 @@ def schedule_all(tp: Toolpath, machine: Machine, segs: list, opts,
     jobs = min(max(1, int(opts.jobs)), len(work))
     if jobs <= 1:
         out = []
-        for k, (sg, prog, lines) in enumerate(work):
-            note(f"scheduling segment {k + 1} of {len(work)}", k, len(work))
-            out.append(_schedule_one(sg, machine, prog, lines, opts, simulate, bopts))
+        # (a program of one segment lends it the workers that ``--jobs`` started)
+        with lend(pool, int(opts.jobs) - 1):
+            for k, (sg, prog, lines) in enumerate(work):
+                note(f"scheduling segment {k + 1} of {len(work)}", k, len(work))
+                out.append(_schedule_one(sg, machine, prog, lines, opts, simulate, bopts))
     else:
         worker_env(jobs)
         out = _schedule_parallel(work, machine, opts, simulate, jobs, bopts, pool)

@@ -48,8 +48,9 @@ class _Window:
             self.x_entry = prob.response_entry(coef, g0, entry)
             #: the entry state, for the next window of a sweep to start from
             self.entry = (g0, self.x_entry)
-            self.at_start, self.at_end = g0 == 0, self.g[-1] == prob.geom.s.size - 1
-            self.q_start = prob.geom.q[0]
+            off = prob.grid_offset
+            self.at_start, self.at_end = off + g0 == 0, off + self.g[-1] == prob.n_grid - 1
+            self.q_start = prob.first_q
         self.geom = prob.geom.subset(self.g)
         #: the control points the window's grid points depend on (a cache key)
         self.cols = slice(int(st[self.g[0]]), int(st[self.g[-1]]) + w + 1)
@@ -322,6 +323,7 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     with a small margin below every active limit, and a step is only taken when the true
     constraints hold on the window's grid points. Points outside the window stay fixed, so
     f, f', f'' stay continuous across windows and the cost grows linearly with path length.
+    A long segment's full sweep runs in parts (:func:`_sweep_in_parts`).
     """
     n = prob.n_coef
     stats = prob.stats
@@ -332,22 +334,166 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     overlap = window // 3 if overlap is None else overlap
     T0 = prob.time(coef)[0]
     history = [T0]
-    stride = max(window - overlap, 1)
-    starts = list(range(0, max(n - overlap, 1), stride))
+    windows = _windows(0, n, window, overlap)
     if only is not None:
         # re-optimise just the windows that contain a control point marked in ``only``
-        starts = [st for st in starts if only[st:min(n, st + window)].any()]
+        windows = [(lo, hi) for lo, hi in windows if only[lo:hi].any()]
+    n_parts = _part_count(len(windows)) if only is None and prob.nonlocal_constraints else 1
     for sweep in range(sweeps):
-        # Windows go in order of s and a window moves nothing before its entry: each entry
-        # state follows from the last one's (the response model's memory, carried along).
-        entry = None
-        for st in starts:
-            win = _Window(prob, st, min(n, st + window), coef, entry)
-            entry = getattr(win, "entry", None)
-            coef = _solve_window(win, coef, max_iter, tol, margin, stats)
+        if n_parts > 1:
+            coef = _sweep_in_parts(prob, coef, n_parts, window, overlap, max_iter, tol, margin)
+        else:
+            coef, _ = _sweep(prob, coef, windows, None, max_iter, tol, margin, stats)
         T = prob.time(coef)[0]
         history.append(T)
         if (history[-2] - T) / history[-2] < tol * 5:
             break
     stats.update(iterations=stats.get("lp", 0), history=history, sweeps=sweep + 1)
     return coef
+
+
+def _windows(a: int, b: int, window: int, overlap: int) -> list[tuple[int, int]]:
+    """Windows (lo, hi) of control points covering a..b-1, ``overlap`` shared by neighbours."""
+    stride = max(window - overlap, 1)
+    return [(st, min(b, st + window)) for st in range(a, max(b - overlap, a + 1), stride)]
+
+
+def _sweep(prob: Problem, coef: np.ndarray, windows: list, entry, max_iter: int, tol: float,
+           margin: float, stats: dict) -> tuple[np.ndarray, tuple | None]:
+    """The windows' SLPs in order of s; returns the feed and the last window's entry state."""
+    for lo, hi in windows:
+        # Windows go in order of s and a window moves nothing before its entry: each entry
+        # state follows from the last one's (the response model's memory, carried along).
+        win = _Window(prob, lo, hi, coef, entry)
+        entry = getattr(win, "entry", None)
+        coef = _solve_window(win, coef, max_iter, tol, margin, stats)
+    return coef, entry
+
+
+#: a segment's sweep runs in parts of at least this many windows (a power of two of them)
+PART_WINDOWS = 24
+
+
+def _part_count(n_windows: int) -> int:
+    """Parts of a sweep over ``n_windows`` windows: a power of two (two or four processes
+    share them evenly), each of at least PART_WINDOWS; one for a short segment."""
+    k = 1
+    while n_windows >= 2 * k * PART_WINDOWS:
+        k *= 2
+    return k
+
+
+def _sweep_in_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, overlap: int,
+                    max_iter: int, tol: float, margin: float) -> np.ndarray:
+    r"""One sweep of a long segment as ``n_parts`` independent sweeps and the seams between them.
+
+    Between two parts a buffer of control points keeps its feed while the parts are solved:
+    it lasts the loops' memory (:attr:`Problem.memory_s`) along that feed, so what the part
+    before it changes has decayed to :math:`e^{-5}` in the state the part after it starts
+    from, the same reach every window's grid has. Each part is its own problem (a stretch of
+    the grid, :meth:`Problem.part`), solved here or by an idle worker of ``--jobs``
+    (workers.lent); then the seams' windows, in order of s, optimise each buffer with its
+    neighbours' last control points, from the exact states. How the parts are cut depends on
+    the segment alone, so the feed is the same for any number of processes.
+    """
+    n, st = prob.n_coef, prob.band_start
+    w = FEED_DEGREE
+    parts, seams = _plan_parts(prob, coef, n_parts, window, overlap)
+    if len(parts) == 1:
+        return _sweep(prob, coef, _windows(0, n, window, overlap), None, max_iter, tol, margin, prob.stats)[0]
+    # each part's grid: from its first window's entry to 1.5 memories past its last control
+    # point (its last window reaches one, along a feed its own steps barely change there)
+    tasks, entry = [], None
+    for a, b in parts:
+        g_a = max(int(np.searchsorted(st + w, a, side="left")) - 1, 0)
+        g_last = int(np.searchsorted(st, b - 1, side="right")) - 1
+        g_b = prob.index_after(coef, g_last, 1.5 * prob.memory_s)
+        x = None
+        if g_a > 0:
+            entry = (g_a, prob.response_entry(coef, g_a, entry))
+            x = entry[1]
+        tasks.append((prob.part(g_a, g_b), coef, _windows(a, b, window, overlap),
+                      None if x is None else (0, x), max_iter, tol, margin))
+    out = coef.copy()
+    for (a, b), (piece, part_stats) in zip(parts, _run_parts(tasks)):
+        out[a:b] = piece[a:b]
+        for k, v in part_stats.items():
+            prob.stats[k] = prob.stats.get(k, 0) + v
+    entry = None
+    for lo, hi in seams:
+        a, b = max(lo - overlap, 0), min(hi + overlap, n)
+        out, entry = _sweep(prob, out, _windows(a, b, window, overlap), entry, max_iter, tol, margin, prob.stats)
+    prob.stats["parts"] = prob.stats.get("parts", 0) + len(parts)
+    return out
+
+
+def _plan_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, overlap: int):
+    """The parts' control points (a, b) and the buffers (lo, hi) between them: ``n_parts``
+    of them, or half as many where a buffer (a loop memory along the feed: many control
+    points on a fine grid) would leave a part less than a window."""
+    n, st = prob.n_coef, prob.band_start
+    while n_parts > 1:
+        seams = []
+        for c in (round(j * n / n_parts) for j in range(1, n_parts)):
+            lo = c - overlap // 2
+            # the last grid point the part before moves, and the loops' memory after it
+            g_last = int(np.searchsorted(st, lo - 1, side="right")) - 1
+            g_need = prob.index_after(coef, g_last, prob.memory_s)
+            seams.append((lo, max(int(st[g_need]) + FEED_DEGREE + 1, lo + 1)))
+        bounds = [0] + [x for sm in seams for x in sm] + [n]
+        parts = [(bounds[2 * k], bounds[2 * k + 1]) for k in range(n_parts)]
+        if all(b - a >= window for a, b in parts):
+            return parts, seams
+        n_parts //= 2
+    return [(0, n)], []
+
+
+def _solve_part(prob: Problem, coef: np.ndarray, windows: list, entry, max_iter: int, tol: float,
+                margin: float) -> tuple[np.ndarray, dict]:
+    """One part's sweep (a task of :func:`_run_parts`): the feed and its stats."""
+    stats: dict = {}
+    coef, _ = _sweep(prob, coef, windows, entry, max_iter, tol, margin, stats)
+    return coef, stats
+
+
+def _run_parts(tasks: list) -> list:
+    """:func:`_solve_part` of every task, the idle workers lent to this process
+    (workers.lent) taking some: this process runs them from the first on, a thread per
+    worker hands its worker one at a time from the last on."""
+    import threading
+
+    from .workers import lent
+
+    pool, n_workers = lent() or (None, 0)
+    if n_workers < 1 or len(tasks) < 2:
+        return [_solve_part(*t) for t in tasks]
+    out: list = [None] * len(tasks)
+    todo = list(range(len(tasks)))
+    lock = threading.Lock()
+    failed: list = []
+
+    def take(first: bool):
+        with lock:
+            return (todo.pop(0) if first else todo.pop()) if todo else None
+
+    def feed():
+        try:
+            while (k := take(False)) is not None:
+                out[k] = pool.submit(_solve_part, *tasks[k]).result()
+        except BaseException as exc:  # (raised again by this process)
+            failed.append(exc)
+
+    feeders = [threading.Thread(target=feed, daemon=True) for _ in range(min(n_workers, len(tasks) - 1))]
+    for th in feeders:
+        th.start()
+    try:
+        while (k := take(True)) is not None:
+            out[k] = _solve_part(*tasks[k])
+        for th in feeders:
+            th.join()
+    finally:
+        with lock:
+            todo.clear()  # (an interrupt: the feeders hand out no more)
+    if failed:
+        raise failed[0]
+    return out

@@ -55,3 +55,31 @@ def _ready(modules: tuple[str, ...]) -> None:
 
     for name in modules:
         importlib.import_module(name)
+
+
+#: the idle workers this process lends to the segment it runs itself (:func:`lend`)
+_LENT = None
+
+
+class lend:
+    """``with lend(pool, workers):`` the segment this process runs may hand parts of its
+    solve to ``workers`` of ``pool``'s processes, which are idle (slp.py hands each one part
+    at a time, so none waits behind another's work); no lending with 0 or no pool."""
+
+    def __init__(self, pool, workers: int):
+        self.lent = (pool, int(workers)) if pool is not None and workers > 0 else None
+
+    def __enter__(self):
+        global _LENT
+        self._before, _LENT = _LENT, self.lent
+        return self.lent
+
+    def __exit__(self, *exc):
+        global _LENT
+        _LENT = self._before
+        return False
+
+
+def lent():
+    """``(pool, workers)`` lent to this process's segment, or None."""
+    return _LENT

@@ -1,0 +1,86 @@
+"""A long segment's SLP sweep in parts: feasible, as fast as one sweep, the same feed on any
+number of processes."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from feedopt import optimize as opt
+from feedopt import slp
+from feedopt.cli import main
+from feedopt.io.csv import read_csv
+from feedopt.machine import load_machine
+from feedopt.pipeline import fit_segments
+from feedopt.start import initial_feed, lift
+from feedopt.workers import lend, start_workers, stop_workers
+
+ROOT = Path(__file__).resolve().parents[1]
+AC = ROOT / "configs" / "thesis-5axis-ac.yaml"
+HEMI = ROOT / "samples" / "ac5_hemisphere_head.csv"
+
+
+@pytest.fixture(scope="module")
+def hemisphere():
+    """The hemisphere's problem (seven windows of the response model) and its lifted start."""
+    m = load_machine(AC)
+    seg = fit_segments(read_csv(HEMI), m)[0]
+    prob = opt.setup(seg.path, m, np.inf, None, seg.c_start, False)
+    return prob, lift(prob, initial_feed(prob))
+
+
+def test_part_count_is_a_power_of_two_of_parts_of_enough_windows():
+    assert [slp._part_count(n) for n in (1, 47, 48, 95, 96, 191, 192)] == [1, 1, 2, 2, 4, 4, 8]
+
+
+def test_a_sweep_in_parts_is_feasible_and_as_fast_as_one_sweep(hemisphere, monkeypatch):
+    prob, up = hemisphere
+    one = slp.solve(prob, up, sweeps=1)
+    assert "parts" not in prob.stats
+    # seven windows would make four parts, but a loop memory spans 44 control points of this
+    # fine grid: the buffers would leave the middle parts less than a window, so two parts
+    monkeypatch.setattr(slp, "PART_WINDOWS", 1)
+    prob.stats.clear()
+    parts = slp.solve(prob, up, sweeps=1)
+    assert prob.stats["parts"] == 2
+    assert prob.max_ratio(parts) <= 1.0
+    # the seams' buffers are optimised after the parts: nothing is left at the start's feed
+    t_up, t_one, t_parts = (prob.time(c)[0] for c in (up, one, parts))
+    assert t_parts <= t_one * (1 + 1e-4)
+    assert t_up - t_parts >= 0.99 * (t_up - t_one) > 0.05 * t_up
+
+
+def test_parts_on_workers_give_the_same_feed_as_in_this_process(hemisphere, monkeypatch):
+    prob, up = hemisphere
+    monkeypatch.setattr(slp, "PART_WINDOWS", 1)
+    here = slp.solve(prob, up, sweeps=1)
+    pool = start_workers(3)
+    handed = []
+    submit = pool.submit
+
+    def counted(fn, *args):
+        handed.append(fn)
+        return submit(fn, *args)
+
+    pool.submit = counted
+    try:
+        with lend(pool, 2):
+            lent = slp.solve(prob, up, sweeps=1)
+    finally:
+        stop_workers(pool, now=True)
+    assert handed.count(slp._solve_part) >= 1  # the last parts went to the two workers
+    assert np.array_equal(here, lent)
+
+
+def test_run_writes_the_same_files_for_any_jobs_when_one_segment_runs_in_parts(tmp_path, monkeypatch):
+    monkeypatch.setattr(slp, "PART_WINDOWS", 1)
+    runner = CliRunner()
+    outs = {}
+    out = tmp_path / "out"
+    for jobs in (1, 2):
+        r = runner.invoke(main, ["run", str(HEMI), "-m", str(AC), "-o", str(out), "--jobs", str(jobs), "-q"])
+        assert r.exit_code == 0, r.output
+        outs[jobs] = {f.name: f.read_bytes() for f in sorted(out.iterdir())}
+        for f in out.iterdir():
+            f.unlink()
+    assert outs[1] == outs[2]
