@@ -375,3 +375,34 @@ def test_a_c_axis_wound_through_many_turns_measures_the_same_drive_ratios():
     for k in near.drive_ratio:
         np.testing.assert_allclose(far.drive_ratio[k], near.drive_ratio[k], rtol=2e-5, atol=1e-9)
     np.testing.assert_allclose(far.contour_mm, near.contour_mm, rtol=0, atol=1e-7)
+
+
+def test_chunks_measured_by_lent_workers_simulate_as_in_this_process():
+    # with --jobs, a one-segment program's chunks are measured by idle workers as well: the
+    # same simulation, bin for bin
+    from feedopt.workers import lend, start_workers, stop_workers
+
+    m, sc = _blade_schedule()
+    path, law = sc.segment.path, sc.law
+    here = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
+    pool = start_workers(2)
+    handed = []
+    submit = pool.submit
+
+    def counted(fn, *args):
+        handed.append(fn)
+        return submit(fn, *args)
+
+    pool.submit = counted
+    try:
+        with lend(pool, 1):
+            lent = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
+    finally:
+        stop_workers(pool, now=True)
+    assert len(handed) >= 2  # (ten chunks: this process runs the loops of every one)
+    for f in dataclasses.fields(here):
+        a, b = getattr(here, f.name), getattr(lent, f.name)
+        if isinstance(a, dict):
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), f.name
+        else:
+            assert np.array_equal(a, b), f.name

@@ -17,6 +17,7 @@ import numpy as np
 from .machine import Machine
 from .closest import Reference, closest_orientation_near, closest_points_near, split_orientation_ends
 from .path import PathSpline
+from .workers import lent
 
 
 @dataclass(frozen=True)
@@ -360,6 +361,66 @@ def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.nd
     return out
 
 
+def _measure(kin, path: PathSpline, extra, B_probe: int, B: int, q_act: np.ndarray, q_cmd: np.ndarray,
+             s_c: np.ndarray) -> tuple:
+    """A chunk's errors per bin of B samples: the reference point where the contour error is
+    largest, that error, and the largest orientation error and overshoots at the ends, from
+    the actual and commanded axes q_act, q_cmd at the commanded s_c; measured at one probe a
+    bin of ``B_probe`` samples and at every sample near the largest (:func:`_by_bins`). A
+    plain function of picklable arguments: a worker's task, or this process's."""
+    L = path.length_mm
+    # The tool poses only where the errors are measured (the bins' probes and the samples
+    # near the largest): forward kinematics at every sample cost a sixth of a simulation.
+    # The closest reference point lies within the tracking error of the commanded one,
+    # in space; along the path a few times that, as long as the path does not fold back.
+    probes = _probes(s_c.size, B_probe)
+    poses = _Poses(kin, q_act, q_cmd, probes)
+    reach = float(poses.at_probes[4].max()) + _ORI_REACH_MM
+    ref = Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
+                     extra_s=extra)
+
+    def position_errors(i):
+        P_act, _, _, _, r_pos = poses.at(i)
+        return contour_at(P_act, closest_points_near(ref, P_act, s_c[i], r_pos))
+
+    def position_near(i, at_probes):
+        # the samples near the largest error continue from their bin's probe: its closest
+        # point, moved along as the command moved (0.2 ms away at most)
+        k = np.minimum(i // B, probes.size - 1)
+        start = at_probes[1][k] + (s_c[i] - s_c[probes[k]])
+        P_act = poses.actual(i)
+        return contour_at(P_act, closest_points_near(ref, P_act, s_c[i], None, start))
+
+    def contour_at(P_act, s_ref):
+        P_ref, T_ref, _ = ref.split(ref.P(s_ref))
+        T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
+        dev = P_act - P_ref
+        along = np.einsum("ij,ij->i", dev, T_ref)
+        at_end = (s_ref <= 0.0) | (s_ref >= L)
+        normal = dev - along[:, None] * T_ref
+        contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
+        return contour, s_ref, np.where(at_end, np.abs(along), 0.0)
+
+    def orientation_errors(i):
+        # the tool axis lags by about its angle over its turn rate along the path; where
+        # it barely turns, any point nearby is about as close
+        _, O_act, _, O_cmd, r_pos = poses.at(i)
+        ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act, O_cmd), -1.0, 1.0))
+        rate = np.linalg.norm(ref.O(s_c[i])[:, 3:6], axis=1)
+        r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos + _ORI_REACH_MM)
+        ang, s_o, turn = closest_orientation_near(ref, O_act, s_c[i], r_ori)
+        return split_orientation_ends(ref, O_act, ang, s_o, turn, L)
+
+    contour, s_ref, overshoot = _by_bins(s_c.size, B_probe, position_errors, probes=probes,
+                                         near_errors=position_near)
+    if kin.five_axis:
+        ori, ori_over = _by_bins(s_c.size, B_probe, orientation_errors, probes=probes)
+    else:
+        ori = ori_over = np.zeros(s_c.size)
+    k = pool_argmax(contour, B)
+    return s_ref[k], contour[k], pool_max(ori, B), pool_max(overshoot, B), pool_max(ori_over, B)
+
+
 def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail_s: float | None = None,
                      keep_samples: bool = False, chunk_samples: int = CHUNK_SAMPLES,
                      probe: bool = True) -> Simulation:
@@ -380,7 +441,6 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     m = max(n_law - 1, 1)  # motion samples: the last sits at the exact end time, off the period
     tail = settling_time_s(machine) if tail_s is None else tail_s
     n = n_law + int(np.ceil(tail / dt))
-    L = path.length_mm
     q_of_s = axes_table(machine, path, c_start, AXES_PER_MM)
     extra = table_points(path, c_start, 0.0)
     t_end, s_end = float(law.times(n_law - 1, n_law)[0]), float(law.window(n_law - 1, n_law, feed=False)[1][0])
@@ -415,6 +475,13 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     drive_axis = {kind: np.zeros(len(machine.axes)) for kind, _ in _KINDS}
     carry = None  # the last three commands of the previous chunk, for backward differences
     kept_cmd, kept_act = [], []
+    pool, n_workers = lent() or (None, 0)
+    pending: dict = {}  # a chunk's first bin -> a worker's measurement of it
+
+    def put(k0: int, measured: tuple) -> None:
+        for key, v in zip(("s_ref", "pos", "ori", "over", "ori_over"), measured):
+            parts[key][k0: k0 + v.size] = v
+
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
@@ -426,63 +493,19 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         if keep_samples:
             kept_cmd.append(q_cmd)
             kept_act.append(q_act)
-        # The tool poses only where the errors are measured (the bins' probes and the samples
-        # near the largest): forward kinematics at every sample cost a sixth of a simulation.
-        # The closest reference point lies within the tracking error of the commanded one,
-        # in space; along the path a few times that, as long as the path does not fold back.
-        probes = _probes(b - a, B if probe else 1)
-        poses = _Poses(kin, q_act, q_cmd, probes)
-        reach = float(poses.at_probes[4].max()) + _ORI_REACH_MM
-        ref = Reference(path, float(s_c.min()) - reach, float(s_c.max()) + reach, kin.five_axis,
-                         extra_s=extra)
-
-        def position_errors(i):
-            P_act, _, _, _, r_pos = poses.at(i)
-            return contour_at(P_act, closest_points_near(ref, P_act, s_c[i], r_pos))
-
-        def position_near(i, at_probes):
-            # the samples near the largest error continue from their bin's probe: its closest
-            # point, moved along as the command moved (0.2 ms away at most)
-            k = np.minimum(i // B, probes.size - 1)
-            start = at_probes[1][k] + (s_c[i] - s_c[probes[k]])
-            P_act = poses.actual(i)
-            return contour_at(P_act, closest_points_near(ref, P_act, s_c[i], None, start))
-
-        def contour_at(P_act, s_ref):
-            P_ref, T_ref, _ = ref.split(ref.P(s_ref))
-            T_ref = T_ref / np.linalg.norm(T_ref, axis=1, keepdims=True)
-            dev = P_act - P_ref
-            along = np.einsum("ij,ij->i", dev, T_ref)
-            at_end = (s_ref <= 0.0) | (s_ref >= L)
-            normal = dev - along[:, None] * T_ref
-            contour = np.where(at_end, np.linalg.norm(normal, axis=1), np.linalg.norm(dev, axis=1))
-            return contour, s_ref, np.where(at_end, np.abs(along), 0.0)
-
-        def orientation_errors(i):
-            # the tool axis lags by about its angle over its turn rate along the path; where
-            # it barely turns, any point nearby is about as close
-            _, O_act, _, O_cmd, r_pos = poses.at(i)
-            ang = np.arccos(np.clip(np.einsum("ni,ni->n", O_act, O_cmd), -1.0, 1.0))
-            rate = np.linalg.norm(ref.O(s_c[i])[:, 3:6], axis=1)
-            r_ori = np.minimum(4.0 * ang / np.maximum(rate, 1e-12) + 1e-3, r_pos + _ORI_REACH_MM)
-            ang, s_o, turn = closest_orientation_near(ref, O_act, s_c[i], r_ori)
-            return split_orientation_ends(ref, O_act, ang, s_o, turn, L)
-
-        contour, s_ref, overshoot = _by_bins(b - a, B if probe else 1, position_errors, probes=probes,
-                                             near_errors=position_near)
-        if kin.five_axis:
-            ori, ori_over = _by_bins(b - a, B if probe else 1, orientation_errors, probes=probes)
-        else:
-            ori = ori_over = np.zeros(b - a)
-        k = pool_argmax(contour, B)
-        bins = slice(a // B, a // B + k.size)
+        # A chunk's errors are measured here or, where ``--jobs`` lends idle workers to this
+        # segment, in one of them, while this process goes on with the next chunk's commands
+        # and loops (only they carry from chunk to chunk).
+        bins = slice(a // B, a // B + -(-(b - a) // B))
         parts["t"][bins] = t_at(a, b)
         parts["s_cmd"][bins] = s_c[::B]
-        parts["s_ref"][bins] = s_ref[k]
-        parts["pos"][bins] = contour[k]
-        parts["ori"][bins] = pool_max(ori, B)
-        parts["over"][bins] = pool_max(overshoot, B)
-        parts["ori_over"][bins] = pool_max(ori_over, B)
+        task = (kin, path, extra, B if probe else 1, B, q_act, q_cmd, s_c)
+        if sum(not f.done() for f in pending.values()) < 2 * n_workers:
+            pending[bins.start] = pool.submit(_measure, *task)
+        else:
+            put(bins.start, _measure(*task))
+        for k0 in [k0 for k0, f in pending.items() if f.done()]:
+            put(k0, pending.pop(k0).result())
         # drive ratios of the motion's commands: backward differences at the servo period
         mb = min(b, m) - a
         if mb > 0:
@@ -507,6 +530,8 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             parts["drive"][bins_m] = pool_max(worst, B)
             parts["drive_s"][bins_m] = s_c[:mb][::B]
             carry = (qm[-3:], qm_lo[-3:])
+    for k0, f in pending.items():
+        put(k0, f.result())
     return Simulation(parts["t"], parts["s_cmd"], parts["s_ref"], parts["pos"], parts["ori"], parts["over"], drive_axis,
                       np.vstack(kept_cmd) if keep_samples else None,
                       np.vstack(kept_act) if keep_samples else None,
