@@ -6,6 +6,7 @@ verified run, and `run --jobs` on a program of several segments. Prints tables o
     python benchmarks/scale.py --shared        # also the public toolpaths in ../shared/data
                                                # (and the --jobs table on those of many segments)
     python benchmarks/scale.py --jobs-only     # only the --jobs table (with --shared: and on the public programs)
+    python benchmarks/scale.py --jobs 1,2      # the scale table with one and with two jobs
 
 Every case runs in a fresh Python process, so its peak RSS (resource.getrusage) is its own.
 """
@@ -44,7 +45,8 @@ from feedopt.io.reports import write_outputs
 t_import = time.perf_counter() - t0
 opts = RunOptions(jobs=jobs)
 res = compute(src, machine, opts, workers=pool)
-stop_workers(pool)
+if pool is not None:
+    pool.shutdown(wait=True)  # (so that the workers' peak RSS is counted below)
 res.summary["content_hash"] = content_hash(src, machine, opts)
 t1 = time.perf_counter()
 s = write_outputs(res, Path(out), Path(src).stem, opts)
@@ -53,6 +55,7 @@ v = s.get("verified") or {}
 print(json.dumps({
     "wall_s": time.perf_counter() - t0, "import_s": t_import, "write_s": t_write,
     "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    "worker_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
     "timings": res.timings, "cycle_s": s["cycle_time_s"], "blocks": s["blocks"], "cl": s["blocks_cl"],
     "spans": s["spans"], "pred_um": s["predicted"]["max_contour_position_mm"] * 1e3,
     "pred_mrad": s["predicted"]["max_contour_orientation_rad"] * 1e3,
@@ -93,11 +96,11 @@ def _shared_cases() -> list:
     return out
 
 
-def scale_table(sizes, shared: bool) -> None:
+def scale_table(sizes, shared: bool, jobs_list=(1,)) -> None:
     print("## Default `feedopt run` (verification on) at program sizes, 2 cores, one process per case")
     print("stages: read+fit, optimise (SLP), simulate (first verification), rest of the guarantee loop, "
-          "blocks+events, write; RSS: peak resident memory of the process")
-    print(f"{'case':34} {'CL pts':>7} {'blocks':>7} {'wall s':>7} {'s/1k':>6} {'RSS MB':>7} {'import':>6} "
+          "blocks+events, write; RSS: peak resident memory of the process (wRSS: of a --jobs worker)")
+    print(f"{'case':34} {'jobs':>4} {'CL pts':>7} {'blocks':>7} {'wall s':>7} {'s/1k':>6} {'RSS MB':>7} {'wRSS':>5} {'import':>6} "
           f"{'fit':>6} {'optim':>7} {'sim':>6} {'guar':>5} {'blocks':>6} {'write':>6} {'cycle s':>8} "
           f"{'sim um':>7} {'sim mrad':>8} {'rounds':>6} {'free':>6}")
     with tempfile.TemporaryDirectory() as d:
@@ -108,14 +111,14 @@ def scale_table(sizes, shared: bool) -> None:
             cases.append((f"wound {n}", write_csv(d / f"wound{n}.csv", P, O), AC))
         if shared:
             cases += _shared_cases()
-        for label, src, machine in cases:
-            r = run_case(src, machine, d / "out")
+        for (label, src, machine), jobs in ((c, j) for c in cases for j in jobs_list):
+            r = run_case(src, machine, d / "out", jobs)
             t = r["timings"]
             # (blocks are planned with each segment's schedule: inside schedule_verify)
             planned = t.get("plan_blocks", 0.0)
             guar = t["schedule_verify"] - t["optimize"] - t["simulate"] - planned
-            print(f"{label:34} {r['cl']:7d} {r['blocks']:7d} {r['wall_s']:7.1f} {r['wall_s'] / r['cl'] * 1e3:6.2f} "
-                  f"{r['rss_mb']:7.0f} {r['import_s']:6.2f} {t['read_fit']:6.2f} {t['optimize']:7.1f} "
+            print(f"{label:34} {jobs:4d} {r['cl']:7d} {r['blocks']:7d} {r['wall_s']:7.1f} {r['wall_s'] / r['cl'] * 1e3:6.2f} "
+                  f"{r['rss_mb']:7.0f} {r['worker_rss_mb']:5.0f} {r['import_s']:6.2f} {t['read_fit']:6.2f} {t['optimize']:7.1f} "
                   f"{t['simulate']:6.1f} {guar:5.1f} {t['blocks'] + planned:6.1f} {r['write_s']:6.2f} {r['cycle_s']:8.2f} "
                   f"{r['sim_um']:7.2f} {r['sim_mrad']:8.3f} {r['rounds']!s:>6} {r['free']:6.1%}", flush=True)
     print()
@@ -151,7 +154,9 @@ def jobs_table(shared: bool = False, n_points: int = 2000, passes: int = 4, repe
         src = write_ngc_passes(d / "passes.ngc", [(P[i * k:(i + 1) * k], O[i * k:(i + 1) * k])
                                                   for i in range(passes)], AC)
         out = d / "out"  # (the summary names the files it wrote: one directory for both)
-        cases = [(f"{passes} wound passes, {n_points} CL pts", src, AC)]
+        # one long segment: its SLP sweep in parts and its simulation's chunks shared
+        one = write_csv(d / "wound8000.csv", *wound_5axis(8000))
+        cases = [(f"{passes} wound passes, {n_points} CL pts", src, AC), ("wound 8000, one segment", one, AC)]
         if shared:
             cases += _shared_cases()
         for label, path, machine in cases:
@@ -164,9 +169,10 @@ def main() -> None:
     ap.add_argument("--big", action="store_true", help="also the 60,000-point path")
     ap.add_argument("--shared", action="store_true", help="also the public toolpaths in ../shared/data")
     ap.add_argument("--jobs-only", action="store_true")
+    ap.add_argument("--jobs", default="1", help="the scale table's job counts, comma-separated (1,2)")
     a = ap.parse_args()
     if not a.jobs_only:
-        scale_table((1000, 8000) + ((60000,) if a.big else ()), a.shared)
+        scale_table((1000, 8000) + ((60000,) if a.big else ()), a.shared, tuple(int(j) for j in a.jobs.split(",")))
     jobs_table(a.shared)
 
 

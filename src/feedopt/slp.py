@@ -402,7 +402,8 @@ def _sweep_in_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, 
     if len(parts) == 1:
         return _sweep(prob, coef, _windows(0, n, window, overlap), None, max_iter, tol, margin, prob.stats)[0]
     # each part's grid: from its first window's entry to 1.5 memories past its last control
-    # point (its last window reaches one, along a feed its own steps barely change there)
+    # point (its last window reaches one, along a feed its own steps barely change there);
+    # a part's problem is made when it is run (all of them at once would hold the grid twice)
     tasks, entry = [], None
     for a, b in parts:
         g_a = max(int(np.searchsorted(st + w, a, side="left")) - 1, 0)
@@ -412,10 +413,10 @@ def _sweep_in_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, 
         if g_a > 0:
             entry = (g_a, prob.response_entry(coef, g_a, entry))
             x = entry[1]
-        tasks.append((prob.part(g_a, g_b), coef, _windows(a, b, window, overlap),
+        tasks.append(((g_a, g_b), coef, _windows(a, b, window, overlap),
                       None if x is None else (0, x), max_iter, tol, margin))
     out = coef.copy()
-    for (a, b), (piece, part_stats) in zip(parts, _run_parts(tasks)):
+    for (a, b), (piece, part_stats) in zip(parts, _run_parts(prob, tasks)):
         out[a:b] = piece[a:b]
         for k, v in part_stats.items():
             prob.stats[k] = prob.stats.get(k, 0) + v
@@ -456,17 +457,22 @@ def _solve_part(prob: Problem, coef: np.ndarray, windows: list, entry, max_iter:
     return coef, stats
 
 
-def _run_parts(tasks: list) -> list:
-    """:func:`_solve_part` of every task, the idle workers lent to this process
-    (workers.lent) taking some: this process runs them from the first on, a thread per
-    worker hands its worker one at a time from the last on."""
+def _run_parts(prob: Problem, tasks: list) -> list:
+    """:func:`_solve_part` of every task ``((g_a, g_b), coef, ...)`` on its part of ``prob``
+    (:meth:`Problem.part`), the idle workers lent to this process (workers.lent) taking some:
+    this process runs them from the first on, a thread per worker hands its worker one at a
+    time from the last on."""
     import threading
 
     from .workers import lent
 
     pool, n_workers = lent() or (None, 0)
+    def args(k):
+        (g_a, g_b), *rest = tasks[k]
+        return (prob.part(g_a, g_b), *rest)
+
     if n_workers < 1 or len(tasks) < 2:
-        return [_solve_part(*t) for t in tasks]
+        return [_solve_part(*args(k)) for k in range(len(tasks))]
     out: list = [None] * len(tasks)
     todo = list(range(len(tasks)))
     lock = threading.Lock()
@@ -479,7 +485,7 @@ def _run_parts(tasks: list) -> list:
     def feed():
         try:
             while (k := take(False)) is not None:
-                out[k] = pool.submit(_solve_part, *tasks[k]).result()
+                out[k] = pool.submit(_solve_part, *args(k)).result()
         except BaseException as exc:  # (raised again by this process)
             failed.append(exc)
 
@@ -488,7 +494,7 @@ def _run_parts(tasks: list) -> list:
         th.start()
     try:
         while (k := take(True)) is not None:
-            out[k] = _solve_part(*tasks[k])
+            out[k] = _solve_part(*args(k))
         for th in feeders:
             th.join()
     finally:
