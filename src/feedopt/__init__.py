@@ -17,7 +17,8 @@ del _var
 
 
 def _keep_heap() -> None:
-    """glibc: arrays up to 32 MB from the heap, and the heap trimmed only past 32 MB free.
+    """glibc: arrays up to 32 MB from the heap, the heap trimmed only past 32 MB free, and one
+    arena for every thread.
 
     By default glibc maps every large array afresh and hands it back when freed, adjusting
     the threshold as it goes; the optimizer's and the simulation's temporaries of a few
@@ -35,6 +36,10 @@ def _keep_heap() -> None:
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, 32 << 20)   # M_MMAP_THRESHOLD
         libc.mallopt(-1, 32 << 20)   # M_TRIM_THRESHOLD
+        # one arena: the threads that hand parts and chunks to --jobs workers (and pickle
+        # them) would each get an arena of their own, and memory freed in one is not reused
+        # by another (the 60k-point path with two jobs: 1,028 MiB at peak, 956 in one arena)
+        libc.mallopt(-8, 1)          # M_ARENA_MAX
     except (OSError, AttributeError):
         pass
 

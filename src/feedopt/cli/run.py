@@ -17,8 +17,9 @@ from .common import (_column, _fail, _write, _input_options, _make_run_options, 
               help="Directory for <stem>.nc, <stem>.blocks.csv and <stem>.summary.json.")
 @_run_options
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Worker processes for the program's segments (between rapids and corners); "
-                   "the files written are the same for any number.")
+              help="Processes (this one and N - 1 workers) for the program's segments (between "
+                   "rapids and corners) and the parts of a long one; the files written are the "
+                   "same for any number.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
 def run(input_path, machine_path, outdir, jobs, as_json, quiet, **kw):
