@@ -24,3 +24,29 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data not present")
     return SHARED_DATA
+
+
+@pytest.fixture
+def counted_workers():
+    """``start(jobs)`` starts ``--jobs`` workers for a test and returns ``(pool, handed)``:
+    every function submitted to the pool is appended to ``handed``. Ended after the test."""
+    from feedopt.workers import start_workers, stop_workers
+
+    pools = []
+
+    def start(jobs: int):
+        pool = start_workers(jobs)
+        handed: list = []
+        submit = pool.submit
+
+        def counted(fn, *args):
+            handed.append(fn)
+            return submit(fn, *args)
+
+        pool.submit = counted
+        pools.append(pool)
+        return pool, handed
+
+    yield start
+    for pool in pools:
+        stop_workers(pool, now=True)

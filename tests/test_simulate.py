@@ -377,28 +377,17 @@ def test_a_c_axis_wound_through_many_turns_measures_the_same_drive_ratios():
     np.testing.assert_allclose(far.contour_mm, near.contour_mm, rtol=0, atol=1e-7)
 
 
-def test_chunks_measured_by_lent_workers_simulate_as_in_this_process():
+def test_chunks_measured_by_lent_workers_simulate_as_in_this_process(counted_workers):
     # with --jobs, a one-segment program's chunks are measured by idle workers as well: the
     # same simulation, bin for bin
-    from feedopt.workers import lend, start_workers, stop_workers
+    from feedopt.workers import lend
 
     m, sc = _blade_schedule()
     path, law = sc.segment.path, sc.law
     here = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
-    pool = start_workers(2)
-    handed = []
-    submit = pool.submit
-
-    def counted(fn, *args):
-        handed.append(fn)
-        return submit(fn, *args)
-
-    pool.submit = counted
-    try:
-        with lend(pool, 1):
-            lent = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
-    finally:
-        stop_workers(pool, now=True)
+    pool, handed = counted_workers(2)
+    with lend(pool, 1):
+        lent = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
     assert len(handed) >= 2  # (ten chunks: this process runs the loops of every one)
     for f in dataclasses.fields(here):
         a, b = getattr(here, f.name), getattr(lent, f.name)

@@ -13,7 +13,7 @@ from feedopt.io.csv import read_csv
 from feedopt.machine import load_machine
 from feedopt.pipeline import fit_segments
 from feedopt.start import initial_feed, lift
-from feedopt.workers import lend, start_workers, stop_workers
+from feedopt.workers import lend
 
 ROOT = Path(__file__).resolve().parents[1]
 AC = ROOT / "configs" / "thesis-5axis-ac.yaml"
@@ -50,24 +50,13 @@ def test_a_sweep_in_parts_is_feasible_and_as_fast_as_one_sweep(hemisphere, monke
     assert t_up - t_parts >= 0.99 * (t_up - t_one) > 0.05 * t_up
 
 
-def test_parts_on_workers_give_the_same_feed_as_in_this_process(hemisphere, monkeypatch):
+def test_parts_on_workers_give_the_same_feed_as_in_this_process(hemisphere, monkeypatch, counted_workers):
     prob, up = hemisphere
     monkeypatch.setattr(slp, "PART_WINDOWS", 1)
     here = slp.solve(prob, up, sweeps=1)
-    pool = start_workers(3)
-    handed = []
-    submit = pool.submit
-
-    def counted(fn, *args):
-        handed.append(fn)
-        return submit(fn, *args)
-
-    pool.submit = counted
-    try:
-        with lend(pool, 2):
-            lent = slp.solve(prob, up, sweeps=1)
-    finally:
-        stop_workers(pool, now=True)
+    pool, handed = counted_workers(3)
+    with lend(pool, 2):
+        lent = slp.solve(prob, up, sweeps=1)
     assert handed.count(slp._solve_part) >= 1  # the last parts went to the two workers
     assert np.array_equal(here, lent)
 
