@@ -25,7 +25,7 @@ def _keep_heap() -> None:
     megabytes each were then page-faulted in anew at every window (the 8k-point path's four
     SLP parts in one process: 20.1 and 22.6 s, 1.8 and 2.1 s of it system time, against 16.5
     and 15.2 s with 0.1 and 0.2 s; the 60k-point run's peak RSS 951 against 934 MiB).
-    Both settings together: either alone turns the adjustment off and is slower than neither.
+    Both thresholds together: either alone turns the adjustment off and is slower than neither.
     ``FEEDOPT_MALLOC=default`` leaves glibc as it is; elsewhere than glibc this does nothing.
     """
     if _os.environ.get("FEEDOPT_MALLOC") == "default":

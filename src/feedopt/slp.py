@@ -14,6 +14,7 @@ from scipy import sparse
 from .feed import FEED_DEGREE
 from .lp import WindowLP
 from .optimize import Problem, _band_eval
+from .workers import lent
 
 ROW_THRESHOLD = 0.5
 #: the response model's rows start at this ratio: a step of the trust region (h up by at most
@@ -340,8 +341,9 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
         windows = [(lo, hi) for lo, hi in windows if only[lo:hi].any()]
     n_parts = _part_count(len(windows)) if only is None and prob.nonlocal_constraints else 1
     for sweep in range(sweeps):
-        if n_parts > 1:
-            coef = _sweep_in_parts(prob, coef, n_parts, window, overlap, max_iter, tol, margin)
+        parts, seams = _plan_parts(prob, coef, n_parts, window, overlap) if n_parts > 1 else ([], [])
+        if len(parts) > 1:
+            coef = _sweep_in_parts(prob, coef, parts, seams, window, overlap, max_iter, tol, margin)
         else:
             coef, _ = _sweep(prob, coef, windows, None, max_iter, tol, margin, stats)
         T = prob.time(coef)[0]
@@ -383,9 +385,10 @@ def _part_count(n_windows: int) -> int:
     return k
 
 
-def _sweep_in_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, overlap: int,
+def _sweep_in_parts(prob: Problem, coef: np.ndarray, parts: list, seams: list, window: int, overlap: int,
                     max_iter: int, tol: float, margin: float) -> np.ndarray:
-    r"""One sweep of a long segment as ``n_parts`` independent sweeps and the seams between them.
+    r"""One sweep of a long segment as independent sweeps of its ``parts`` and then of the
+    ``seams`` between them (:func:`_plan_parts`).
 
     Between two parts a buffer of control points keeps its feed while the parts are solved:
     it lasts the loops' memory (:attr:`Problem.memory_s`) along that feed, so what the part
@@ -397,18 +400,13 @@ def _sweep_in_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, 
     the segment alone, so the feed is the same for any number of processes.
     """
     n, st = prob.n_coef, prob.band_start
-    w = FEED_DEGREE
-    parts, seams = _plan_parts(prob, coef, n_parts, window, overlap)
-    if len(parts) == 1:
-        return _sweep(prob, coef, _windows(0, n, window, overlap), None, max_iter, tol, margin, prob.stats)[0]
     # each part's grid: from its first window's entry to 1.5 memories past its last control
     # point (its last window reaches one, along a feed its own steps barely change there);
     # a part's problem is made when it is run (all of them at once would hold the grid twice)
     tasks, entry = [], None
     for a, b in parts:
-        g_a = max(int(np.searchsorted(st + w, a, side="left")) - 1, 0)
-        g_last = int(np.searchsorted(st, b - 1, side="right")) - 1
-        g_b = prob.index_after(coef, g_last, 1.5 * prob.memory_s)
+        g_a = max(int(np.searchsorted(st + FEED_DEGREE, a, side="left")) - 1, 0)
+        g_b = prob.index_after(coef, _last_moved(st, b - 1), 1.5 * prob.memory_s)
         x = None
         if g_a > 0:
             entry = (g_a, prob.response_entry(coef, g_a, entry))
@@ -438,8 +436,7 @@ def _plan_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, over
         for c in (round(j * n / n_parts) for j in range(1, n_parts)):
             lo = c - overlap // 2
             # the last grid point the part before moves, and the loops' memory after it
-            g_last = int(np.searchsorted(st, lo - 1, side="right")) - 1
-            g_need = prob.index_after(coef, g_last, prob.memory_s)
+            g_need = prob.index_after(coef, _last_moved(st, lo - 1), prob.memory_s)
             seams.append((lo, max(int(st[g_need]) + FEED_DEGREE + 1, lo + 1)))
         bounds = [0] + [x for sm in seams for x in sm] + [n]
         parts = [(bounds[2 * k], bounds[2 * k + 1]) for k in range(n_parts)]
@@ -447,6 +444,12 @@ def _plan_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, over
             return parts, seams
         n_parts //= 2
     return [(0, n)], []
+
+
+def _last_moved(band_start: np.ndarray, cp: int) -> int:
+    """The last grid point whose band starts at or before control point ``cp``: the last one
+    that ``cp`` moves."""
+    return int(np.searchsorted(band_start, cp, side="right")) - 1
 
 
 def _solve_part(prob: Problem, coef: np.ndarray, windows: list, entry, max_iter: int, tol: float,
@@ -464,9 +467,8 @@ def _run_parts(prob: Problem, tasks: list) -> list:
     time from the last on."""
     import threading
 
-    from .workers import lent
-
     pool, n_workers = lent() or (None, 0)
+
     def args(k):
         (g_a, g_b), *rest = tasks[k]
         return (prob.part(g_a, g_b), *rest)

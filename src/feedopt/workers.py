@@ -62,9 +62,10 @@ _LENT = None
 
 
 class lend:
-    """``with lend(pool, workers):`` the segment this process runs may hand parts of its
-    solve to ``workers`` of ``pool``'s processes, which are idle (slp.py hands each one part
-    at a time, so none waits behind another's work); no lending with 0 or no pool."""
+    """``with lend(pool, workers):`` the segment this process runs may hand work to
+    ``workers`` of ``pool``'s processes, which are idle: parts of its SLP sweep (slp.py, one
+    at a time to each) and chunks of its simulation to measure (simulate.py, two at most
+    waiting); no lending with 0 or no pool."""
 
     def __init__(self, pool, workers: int):
         self.lent = (pool, int(workers)) if pool is not None and workers > 0 else None
