@@ -136,7 +136,10 @@ def test_window_sensitivities_against_finite_differences(blade_problem):
         if hi == prob.n_coef:
             assert win.at_end
         for c in (1, 17, 40, 58):
-            d = 1e-6 * coef[lo + c]
+            # (a central difference's error: the step's square against round-off over the
+            # step; at 1e-6 of the point the round-off reached the tolerance, at 1e-4 both
+            # are some 1e-11 of the largest derivative)
+            d = 1e-4 * coef[lo + c]
             cp, cm = coef.copy(), coef.copy()
             cp[lo + c] += d
             cm[lo + c] -= d

@@ -18,6 +18,9 @@ from .machine import Machine
 from .path import PathSpline
 
 GRID_PER_SPAN = 6
+#: a path chord shorter than this many uniform grid intervals puts its ends and midpoint on
+#: the grid (a short chord with a large rotary step is a feature narrower than a knot span)
+SHORT_CHORD = 3.0
 #: share of the contour limits the servo-response model plans below: the model is the loops'
 #: own response, but sampled on the optimizer's grid (a ratio may peak REFINE_TOL above it
 #: between grid points) and continuous where the servo holds each command for a period
@@ -257,7 +260,7 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     if feature is not None and feature.size:
         s = np.unique(np.concatenate([s, np.clip(feature, 0.0, path.length_mm)]))
     uniform = s
-    s = np.unique(np.concatenate([s, fit, 0.5 * (fit[1:] + fit[:-1])]))
+    s = np.unique(np.concatenate([s, *_short_chords(fit, inner)]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)
     geom = grid_geometry(path, machine, s, cap, c_start=c_start)
     a, b = inner[:-1], inner[1:]
@@ -286,6 +289,26 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     vcap = np.minimum(cap, machine.tangential.vmax)
     prob.coef_cap = (-_support_min(prob, -vcap)) ** 1.5
     return prob
+
+
+def _short_chords(fit: np.ndarray, inner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The path points at the ends of chords shorter than SHORT_CHORD uniform grid intervals of
+    their knot span, and those chords' midpoints.
+
+    Along a longer chord the uniform grid already has SHORT_CHORD points or more, and the
+    check between grid points (refine.py) looks four times finer still: its points would
+    only add grid (the 8k wound path's grid was 38% path points).
+    """
+    if fit.size < 2:
+        return fit, fit[:0]
+    chord = np.diff(fit)
+    mid = 0.5 * (fit[1:] + fit[:-1])
+    span = np.clip(np.searchsorted(inner, mid, side="right") - 1, 0, inner.size - 2)
+    short = chord < SHORT_CHORD * np.diff(inner)[span] / GRID_PER_SPAN
+    ends = np.zeros(fit.size, dtype=bool)
+    ends[:-1] |= short
+    ends[1:] |= short
+    return fit[ends], mid[short]
 
 
 def rebuilt(prob: Problem) -> Problem:
