@@ -401,3 +401,37 @@ def test_grid_geometry_in_pieces_is_the_geometry_at_once(tmp_path, monkeypatch):
         a, b = getattr(whole, f.name), getattr(parts, f.name)
         for x, y in (zip(a, b) if isinstance(a, tuple) else [(a, b)]):
             np.testing.assert_allclose(y, x, rtol=0, atol=1e-12, err_msg=f.name)
+
+
+def test_the_cusp_term_reaches_only_as_far_as_the_path_behind_the_cusp_lies_behind_it():
+    """A tool-axis path that runs along u to a cusp, turns back and curves round a circle
+    (radius r) comes level with the cusp again along u after half a turn: O . u there equals
+    the cusp's, although the path is 2r away from it. An axis lagging along the path there
+    is on it to second order; a cusp term would count the whole lag as a lead past the cusp.
+    Near the cusp (the tangent turned by less than CUSP_REACH_RAD) the term stands behind the
+    cusp by exactly (O - O_c) . u = -r sin(phi); past that there is none."""
+    from feedopt.geometry import CUSP_REACH_RAD, orientation_cusps
+
+    r = 0.2
+    s = np.linspace(0.0, 1.0 + 1.5 * np.pi * r, 1201)
+    phi = np.maximum(s - 1.0, 0.0) / r
+    before = s <= 1.0
+    O = np.where(before[:, None], np.c_[s, 0 * s, 1 + 0 * s],
+                 np.c_[1.0 - r * np.sin(phi), r * (1.0 - np.cos(phi)), 1 + 0 * s])
+    O1 = np.where(before[:, None], np.c_[1 + 0 * s, 0 * s, 0 * s],
+                  np.c_[-np.cos(phi), np.sin(phi), 0 * s])
+    turn = O1 / np.linalg.norm(O1, axis=1)[:, None]
+    u, off = orientation_cusps(s, O, O1, turn)
+    # the cusp (at s = 1, O = (1, 0, 1)) arrived along +x
+    near = ~before & (phi <= CUSP_REACH_RAD - 0.01)
+    far = ~before & (phi > CUSP_REACH_RAD + 0.01)
+    assert np.allclose(u[near], [1.0, 0.0, 0.0])
+    # (the reversal here is abrupt, O' jumps: the cusp is placed within the grid interval it
+    # falls in; a CAM path's O' passes through zero, which locates it on a line)
+    tol = s[1] - s[0]
+    assert np.allclose(off[near], -r * np.sin(phi[near]), atol=tol)
+    # behind it on the way in, by the distance still to go
+    assert np.allclose(off[before & (s > 0.6)], s[before & (s > 0.6)] - 1.0, atol=tol)
+    # half a turn round the circle O . u is back at the cusp's: no term there or anywhere past
+    assert np.all(u[far] == 0.0) and np.all(off[far] == 0.0)
+    assert np.any(far & (phi > np.pi))

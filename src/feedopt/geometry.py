@@ -156,6 +156,11 @@ def _turn_reach(x: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:
                             np.interp(theta + BEND_REACH_RAD, theta, x)])
 
 
+#: how far the tangent of the tool-axis path may turn from a cusp [rad] for a point to count
+#: its lead past the cusp (:func:`orientation_cusps`; within it, the path behind the cusp
+#: still lies behind it along the direction the axis arrived in)
+CUSP_REACH_RAD = BEND_REACH_RAD
+
 #: grid points whose kinematic chain is evaluated at once
 GEOM_CHUNK = 32768
 
@@ -213,7 +218,8 @@ def orientation_cusps(s: np.ndarray, O: np.ndarray, O1: np.ndarray, turn: np.nda
     near the cusp lies behind it, :math:`(O(s) - O_c) \cdot u \le 0`, so an actual axis ahead
     of :math:`O_c` along u is that far off the path whatever its closest point: a lead that
     the normal projection of the error would drop. Returns u (n, 3) and
-    :math:`(O_i - O_c) \cdot u` (n,) of the nearest cusp in s (zeros without one).
+    :math:`(O_i - O_c) \cdot u` (n,) of the nearest cusp in s (zeros without one, and where the
+    tangent has turned by more than CUSP_REACH_RAD since the cusp).
     """
     n = s.size
     flip = np.flatnonzero(np.einsum("ni,ni->n", turn[:-1], turn[1:]) < 0)
@@ -231,6 +237,15 @@ def orientation_cusps(s: np.ndarray, O: np.ndarray, O1: np.ndarray, turn: np.nda
     nearest = np.clip(np.searchsorted(s_c, s), 0, s_c.size - 1)
     left = np.maximum(nearest - 1, 0)
     nearest = np.where(np.abs(s - s_c[left]) < np.abs(s - s_c[nearest]), left, nearest)
-    u = ui[nearest]
-    off = np.minimum(np.einsum("ni,ni->n", O, u) - top[nearest], 0.0)
+    # The path behind a cusp lies behind it along u only while its tangent stays near u: a
+    # point past which the tangent has turned by more than CUSP_REACH_RAD gets no cusp term
+    # (O . u can grow again along a tool-axis path that curves round, while the closest point
+    # of the path to an axis lagging there is its own neighbourhood's, not the cusp's).
+    # The tangent's turn between grid points, the reversal at the cusp itself not counted:
+    theta = np.concatenate([[0.0], np.cumsum(np.arccos(np.clip(
+        np.abs(np.einsum("ni,ni->n", turn[:-1], turn[1:])), 0.0, 1.0)))])
+    theta_c = theta[flip] + frac * (theta[flip + 1] - theta[flip])
+    near = np.abs(theta - theta_c[nearest]) <= CUSP_REACH_RAD
+    u = np.where(near[:, None], ui[nearest], 0.0)
+    off = np.where(near, np.minimum(np.einsum("ni,ni->n", O, u) - top[nearest], 0.0), 0.0)
     return u, off
