@@ -9,7 +9,7 @@ from scipy import integrate
 
 from feedopt.feed import FEED_DEGREE, FeedSpline, feed_knots, feed_time_law, scurve_ramp
 from feedopt.machine import parse_machine
-from feedopt.refine import optimize_segment
+from feedopt.refine import REFINE_TOL, optimize_segment
 from feedopt.schedule import feed_cap_function
 from feedopt.path import fit_path
 from feedopt.pipeline import RunOptions, run
@@ -60,8 +60,13 @@ def test_programmed_feed_caps():
     # the program's F600 then F2400; at the block boundary the slower block applies
     cap = feed_cap_function(np.array([0.0, 30.0, path.length_mm]), np.array([600.0, 2400.0]))
     feed, prob = optimize_segment(path, m, feed_cap_mm_s=cap, spacing_mm=1.0)
-    s = np.linspace(0, 60, 601)
-    assert np.all(feed.feed(s) <= cap(s) * (1 + 1e-9))
+    # on the grid, the block edge among its points, the caps hold exactly; between its
+    # points to the refinement's tolerance
+    g = prob.geom.s
+    assert np.any(g == 30.0)
+    assert np.all(feed.feed(g) <= cap(g) * (1 + 1e-9))
+    s = np.linspace(0, path.length_mm, 6001)
+    assert np.all(feed.feed(s) <= cap(s) * (1 + REFINE_TOL))
     assert feed.feed(np.array([45.0]))[0] > 30.0
 
 

@@ -44,6 +44,24 @@ def test_parameter_is_arc_length():
     assert np.abs(path.position(path.s_cl_mm)[0] - P).max() < 1e-9
 
 
+def test_arc_length_against_adaptive_quadrature_on_every_span():
+    """s(u) inside each knot span against scipy's adaptive quadrature of the speed, on a
+    path whose speed varies (long chords beside short ones, a kink), and s(breaks) against
+    the cumulative span lengths."""
+    from scipy.integrate import quad
+
+    P = np.array([[0, 0, 0], [30, 0, 0], [30.5, 0.2, 0], [31, 1, 0.1], [31.2, 6, 0.5], [20, 25, 2],
+                  [19.9, 25.1, 2.0], [5, 30, 4], [0, 31, 4.2]], dtype=float)
+    path = fit_path(P, tol_mm=None)
+    speed = lambda x: float(np.linalg.norm(path.pos(np.array([x]), 1)))
+    rng = np.random.default_rng(3)
+    for a, b, s_a in zip(path.breaks_u[:-1], path.breaks_u[1:], path.breaks_s[:-1]):
+        u = np.sort(rng.uniform(a, b, 4))
+        ref = s_a + np.array([quad(speed, a, x, epsabs=1e-13, epsrel=1e-13, limit=200)[0] for x in u])
+        assert np.abs(path.arc_length(u) - ref).max() <= 1e-11 * max(1.0, path.length_mm)
+    assert np.abs(path.arc_length(path.breaks_u) - path.breaks_s).max() <= 1e-12 * path.length_mm
+
+
 def test_derivatives_by_finite_differences():
     th = np.linspace(0, 3, 40)
     P = np.c_[30 * np.cos(th), 20 * np.sin(2 * th), 5 * th]

@@ -157,7 +157,8 @@ class FeedSpline:
 
 def feed_knots(length_mm: float, spacing_mm: float) -> np.ndarray:
     """Uniform clamped knot vector of a quintic on [0, L] with spans of about ``spacing_mm``."""
-    n_spans = max(4, int(np.ceil(length_mm / spacing_mm)))
+    # (a length that is a multiple of the spacing but for round-off gets that many spans)
+    n_spans = max(4, int(np.ceil(length_mm / spacing_mm - 1e-9)))
     inner = np.linspace(0.0, length_mm, n_spans + 1)
     return np.concatenate([np.zeros(FEED_DEGREE), inner, np.full(FEED_DEGREE, length_mm)])
 

@@ -260,7 +260,7 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     if feature is not None and feature.size:
         s = np.unique(np.concatenate([s, np.clip(feature, 0.0, path.length_mm)]))
     uniform = s
-    s = np.unique(np.concatenate([s, *_short_chords(fit, inner)]))
+    s = np.unique(np.concatenate([s, *_short_chords(fit, inner), _feed_steps(feed_cap_mm_s, path.length_mm)]))
     cap = feed_cap_mm_s(s) if callable(feed_cap_mm_s) else np.broadcast_to(feed_cap_mm_s, s.shape)
     geom = grid_geometry(path, machine, s, cap, c_start=c_start)
     a, b = inner[:-1], inner[1:]
@@ -289,6 +289,17 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
     vcap = np.minimum(cap, machine.tangential.vmax)
     prob.coef_cap = (-_support_min(prob, -vcap)) ** 1.5
     return prob
+
+
+def _feed_steps(feed_cap_mm_s, length_mm: float) -> np.ndarray:
+    """Where the programmed feed steps (a :class:`~feedopt.schedule.FeedCap`'s block edges
+    between different F): the slower block's F holds at the edge itself, and only a grid
+    point there holds it exactly (between grid points the refinement's tolerance applies)."""
+    edges, cap = getattr(feed_cap_mm_s, "s_edges", None), getattr(feed_cap_mm_s, "cap_mm_s", None)
+    if edges is None or cap is None or cap.size < 2:
+        return np.zeros(0)
+    inner = edges[1:-1][cap[1:] != cap[:-1]]
+    return inner[(inner > 0.0) & (inner < length_mm)]
 
 
 def _short_chords(fit: np.ndarray, inner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

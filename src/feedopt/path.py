@@ -1,20 +1,24 @@
 r"""Path geometry: quintic B-splines through CL points, parametrised by tooltip arc length s.
 
-P(u) is a quintic spline in a chord-length parameter u; s(u) = ∫|P_u| du is integrated by
-Gauss-Legendre quadrature per knot span and inverted by Newton's method, so |dP/ds| = 1 to
-round-off. The tool axis O(s) is a quintic spline in s through the CL points, normalised.
+P(u) is a quintic spline in a chord-length parameter u; s(u) = ∫|P_u| du is integrated per
+knot span (the speed's Chebyshev interpolant) and inverted by Newton's method, so |dP/ds| = 1
+to round-off. The tool axis O(s) is a quintic spline in s through the CL points, normalised.
 All derivatives in s come as jets (value, ', '', ''') from :mod:`feedopt.jets`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from numpy.polynomial import chebyshev as C
 from scipy import interpolate
 
 from . import jets
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(10)
+#: Chebyshev points per knot span of the speed's interpolant (degree 19: the degree 10-point
+#: Gauss-Legendre quadrature integrates exactly, and that took the arc length before)
+_SPEED_NODES = 20
 #: default bound on how far the spline may leave the CL polyline [mm]
 DEFAULT_PATH_TOL_MM = 0.005
 #: a chord between two points of a smoothly curving stretch may also bulge by its sagitta, up to
@@ -59,14 +63,29 @@ class PathSpline:
 
     # -- arc length -------------------------------------------------------------------
     def arc_length(self, u: np.ndarray) -> np.ndarray:
-        """s(u) by 10-point Gauss-Legendre quadrature from the start of u's knot span."""
+        r"""s(u): the integral of the speed :math:`|P_u|` from the start of u's knot span.
+
+        Within a span the speed is smooth (the norm of a quintic's derivative) and is taken as
+        its Chebyshev interpolant through _SPEED_NODES points, whose integral is a Chebyshev
+        series: one Clenshaw sum per point instead of a quadrature's ten spline evaluations
+        from the span's start, and as accurate (on the boat program's worst span 2e-12 mm
+        off an adaptive quadrature, where 10-point Gauss-Legendre was 5e-10 mm off).
+        """
         u = np.asarray(u, dtype=float)
         span = np.clip(np.searchsorted(self.breaks_u, u, side="right") - 1, 0, self.breaks_u.size - 2)
-        a = self.breaks_u[span]
-        half = 0.5 * (u - a)
-        nodes = a[..., None] + half[..., None] * (_GL_X + 1.0)
-        speed = np.linalg.norm(self.pos(nodes, 1), axis=-1)
-        return self.breaks_s[span] + half * (speed @ _GL_W)
+        a, b = self.breaks_u[span], self.breaks_u[span + 1]
+        t = (2.0 * (u - a) / (b - a) - 1.0).ravel()
+        coef = self._arc_cheb[span.ravel()]
+        # Clenshaw's recurrence, every point with its own span's coefficients
+        b1 = b2 = np.zeros(t.size)
+        for k in range(coef.shape[1] - 1, 0, -1):
+            b1, b2 = coef[:, k] + 2.0 * t * b1 - b2, b1
+        integral = (coef[:, 0] + t * b1 - b2).reshape(u.shape)
+        return self.breaks_s[span] + 0.5 * (b - a) * integral
+
+    @cached_property
+    def _arc_cheb(self) -> np.ndarray:
+        return _arc_chebyshev(self.pos, self.breaks_u)
 
     def u_of_s(self, s_mm: np.ndarray) -> np.ndarray:
         """Invert s(u): cubic Hermite guess from the knot spans, then safeguarded Newton."""
@@ -97,7 +116,7 @@ class PathSpline:
                 break
         return u
 
-    @property
+    @cached_property
     def _inv_speed_breaks(self) -> np.ndarray:
         return 1.0 / np.linalg.norm(self.pos(self.breaks_u, 1), axis=-1)
 
@@ -144,6 +163,20 @@ class PathSpline:
         k = np.linalg.norm(P2, axis=-1)
         with np.errstate(divide="ignore"):
             return np.where(k > 0, 1.0 / k, np.inf)
+
+
+def _arc_chebyshev(pos: interpolate.BSpline, breaks_u: np.ndarray) -> np.ndarray:
+    """Per knot span of ``pos``, the Chebyshev coefficients (spans, _SPEED_NODES + 1) in
+    t = 2 (u - a) / (b - a) - 1 of the integral of the speed |P_u| from the span's start."""
+    a, b = breaks_u[:-1], breaks_u[1:]
+    k = np.arange(_SPEED_NODES)
+    t = np.cos(np.pi * (k + 0.5) / _SPEED_NODES)
+    nodes = a[:, None] + 0.5 * (b - a)[:, None] * (t + 1.0)
+    speed = np.linalg.norm(pos(nodes, 1), axis=-1)
+    # interpolation at the Chebyshev points of the first kind is a cosine transform
+    coef = speed @ (np.cos(np.pi * np.outer(k + 0.5, k) / _SPEED_NODES) * (2.0 / _SPEED_NODES))
+    coef[:, 0] *= 0.5
+    return C.chebint(coef, axis=1, lbnd=-1.0)
 
 
 def _degree(n: int) -> int:
@@ -366,11 +399,9 @@ def _fit(P: np.ndarray, O: np.ndarray | None, orig: np.ndarray, smoothing_mm: fl
     else:
         pos = _interp(u, P, k, closed)
     breaks_u = np.unique(np.clip(pos.t, u[0], u[-1]))
-    # Arc length per knot span by Gauss-Legendre; cumulative sums give s at the breaks.
-    a, b = breaks_u[:-1], breaks_u[1:]
-    nodes = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GL_X
-    speed = np.linalg.norm(pos(nodes, 1), axis=-1)
-    span_len = 0.5 * (b - a) * (speed @ _GL_W)
+    # Arc length per knot span, as PathSpline.arc_length integrates it (the integral's
+    # expansion at t = 1, where every T_k is 1); cumulative sums give s at the breaks.
+    span_len = 0.5 * np.diff(breaks_u) * _arc_chebyshev(pos, breaks_u).sum(axis=1)
     breaks_s = np.concatenate([[0.0], np.cumsum(span_len)])
     tmp = PathSpline(pos, None, breaks_u, breaks_s, np.zeros(n), float(breaks_s[-1]))
     s_cl = tmp.arc_length(u)
