@@ -212,8 +212,11 @@ def test_limits_hold_between_grid_points_after_refinement():
 
 
 def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
-    # the check between the grid points runs in pieces of the grid, the response model carried
-    # from piece to piece: the same peaks as in one piece
+    # the check between the grid points runs in pieces of the grid, each piece's response
+    # model from the grid's own state at its start: the same peaks as in one piece, and the
+    # same ratios to the difference between the grid's time law and the denser one's (the
+    # intervals' durations integrate the feed's Hermite interpolant between the points each
+    # has: some 1e-6 of the state)
     import feedopt.refine as O
     from feedopt.pipeline import RunOptions, compute
 
@@ -228,9 +231,9 @@ def test_between_grid_check_in_pieces_finds_what_one_piece_finds(monkeypatch):
     monkeypatch.setattr(O, "BETWEEN_PIECE", 37)
     (pieces, many), m_pieces = O.between_grid_peaks(prob, coef), prob.stats["_between_max"]
     assert whole.size > 0 and np.array_equal(whole, pieces)
-    assert m_pieces == pytest.approx(m_whole, rel=1e-12)
+    assert m_pieces == pytest.approx(m_whole, rel=1e-5)
     # every interval, the pieces' first and last too (their geometry reaches past their ends)
-    assert many.worst == pytest.approx(one.worst, rel=1e-9)
+    assert many.worst == pytest.approx(one.worst, rel=1e-5)
 
 
 @pytest.mark.parametrize("family,degree", [("axis.velocity", 2 / 3), ("tangential.acceleration", 4 / 3),

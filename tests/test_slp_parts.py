@@ -1,5 +1,5 @@
 """A long segment's SLP sweep in parts: feasible, as fast as one sweep, the same feed on any
-number of processes."""
+number of processes; and its check between grid points in pieces, the same on any number."""
 from pathlib import Path
 
 import numpy as np
@@ -61,8 +61,31 @@ def test_parts_on_workers_give_the_same_feed_as_in_this_process(hemisphere, monk
     assert np.array_equal(here, lent)
 
 
+def test_the_check_between_grid_points_on_workers_finds_what_this_process_finds(hemisphere, monkeypatch,
+                                                                              counted_workers):
+    from feedopt import refine
+
+    prob, up = hemisphere
+    coef = slp.solve(prob, up, sweeps=1)
+    coef[coef.size // 3] *= 1.3  # a bump the grid sees only in part: peaks between its points
+    monkeypatch.setattr(refine, "BETWEEN_PIECE", 200)
+    here, seen_here = refine.between_grid_peaks(prob, coef)
+    pool, handed = counted_workers(3)
+    with lend(pool, 2):
+        lent, seen_lent = refine.between_grid_peaks(prob, coef)
+    assert handed.count(refine._between_piece) >= 2
+    assert here.size > 0 and np.array_equal(here, lent)
+    assert np.array_equal(seen_here.worst, seen_lent.worst)
+    assert seen_here.entries.keys() == seen_lent.entries.keys()
+    assert all(np.array_equal(seen_here.entries[k], seen_lent.entries[k]) for k in seen_here.entries
+               if seen_here.entries[k] is not None)
+
+
 def test_run_writes_the_same_files_for_any_jobs_when_one_segment_runs_in_parts(tmp_path, monkeypatch):
+    from feedopt import refine
+
     monkeypatch.setattr(slp, "PART_WINDOWS", 1)
+    monkeypatch.setattr(refine, "BETWEEN_PIECE", 500)  # (its check between grid points in pieces too)
     runner = CliRunner()
     outs = {}
     out = tmp_path / "out"

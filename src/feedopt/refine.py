@@ -17,6 +17,7 @@ from .knots import split_by_time
 from .machine import Machine
 from .optimize import _GL_X, Problem, _support_min, rebuilt, setup
 from .slp import solve
+from .workers import share
 from .start import initial_feed, lift
 from .path import PathSpline
 
@@ -78,8 +79,7 @@ def between_grid_peaks(prob: Problem, coef: np.ndarray, sub: int = REFINE_SUB, t
         for i0, i1, _ in stretches:
             entries = {k: x for k, x in entries.items() if not s0[i0] < k <= s0[i1]}
     peaks = []
-    for i0, i1, x0 in stretches:
-        vals, found = _between(prob, coef, i0, i1, x0, sub)
+    for (i0, i1, _), (vals, found) in zip(stretches, _between(prob, coef, stretches, sub)):
         entries.update(found)
         if not vals.size:
             continue
@@ -139,57 +139,83 @@ def _last_worst(last: BetweenCheck, s0: np.ndarray) -> np.ndarray:
     return last.worst[np.minimum(np.searchsorted(last.s, s0[:-1], side="right") - 1, last.worst.size - 1)]
 
 
-def _between(prob: Problem, coef: np.ndarray, i0: int, i1: int, x0, sub: int):
-    """Ratios (i1 - i0, sub - 1) at the points between grid points i..i+1, i0 <= i < i1,
-    from the response state x0 at grid point i0 (rest where i0 = 0); and the states at its
-    pieces' starts and every ENTRY_EVERY-th grid point (grid s -> state)."""
-    from .constraints import kinematic
+def _between(prob: Problem, coef: np.ndarray, stretches: list, sub: int) -> list:
+    """For every stretch (i0, i1, x0) of grid intervals: the ratios (i1 - i0, sub - 1) at the
+    points between grid points i..i+1, i0 <= i < i1, the response model run from the state x0
+    at grid point i0 (rest where i0 = 0); and the states it passed at its pieces' starts and
+    every ENTRY_EVERY-th grid point (grid s -> state).
 
+    A stretch is checked in pieces of BETWEEN_PIECE intervals (the denser grid's geometry and
+    ratios of a long segment at once would take gigabytes), each from the grid's own response
+    state at its start: the pieces are independent, and the idle workers lent to this process
+    take some (:func:`workers.share`), with the same result wherever a piece runs."""
     s0 = prob.geom.s
-    t = np.arange(1, sub) / sub
     path, machine, cap, _, c_start, _ = prob.setup_args
-    vals = np.empty((i1 - i0, sub - 1))
     local = [c for c in prob.constraints if not getattr(c, "nonlocal_", False)]
     nonlocal_ = prob.nonlocal_constraints
-    entries = {float(s0[i0]): x0}
-    # In pieces of the grid (the denser grid's geometry and ratios of a long segment at once
-    # would take gigabytes): each piece's grid points and the points between them, the
-    # response model carried from the last piece's final state.
-    for a in range(i0, i1, BETWEEN_PIECE):
-        b = min(i1, a + BETWEEN_PIECE)
+    scales = {name: getattr(prob.geom, name) for name in ("scale_position", "scale_orientation", "scale_drive")}
+    tasks = []  # (stretch, a, b, state at grid point a)
+    for j, (i0, i1, x0) in enumerate(stretches):
+        known = None if x0 is None else (i0, x0)
+        for a in range(i0, i1, BETWEEN_PIECE):
+            x = x0 if a == i0 else (prob.response_entry(coef, a, known) if nonlocal_ else None)
+            if a != i0 and nonlocal_:
+                known = (a, x)
+            tasks.append((j, a, min(i1, a + BETWEEN_PIECE), x))
+
+    def args(k):
+        _, a, b, x = tasks[k]
         # the geometry reaches BETWEEN_MARGIN intervals past the piece's ends, so that a point
         # near them sees the path's bend and turn beyond them as the whole grid's would
         ea, eb = max(a - BETWEEN_MARGIN, 0), min(b + BETWEEN_MARGIN, s0.size - 1)
-        between = s0[ea:eb, None] + np.diff(s0[ea:eb + 1])[:, None] * t
-        s_ext = np.concatenate([np.column_stack([s0[ea:eb], between]).ravel(), s0[eb:eb + 1]])
-        capv = cap(s_ext) if callable(cap) else np.broadcast_to(cap, s_ext.shape)
-        geom = grid_geometry(path, machine, s_ext, capv, c_start=c_start).subset(
-            np.arange((a - ea) * sub, (b - ea) * sub + 1))
-        s_piece = geom.s
-        for name in ("scale_position", "scale_orientation", "scale_drive"):
-            # the guarantee loop's local scales hold between grid points as at their neighbours
-            scale = getattr(prob.geom, name)
-            if scale is not None:
-                getattr(geom, name)[:] = np.interp(s_piece, s0, scale)
-        h, h1, h2 = (M @ coef for M in basis_matrices(prob.knots, s_piece))
-        h = np.maximum(h, 0.0)
-        kin = kinematic(geom, h, h1, h2)
-        rs = [c.ratios(geom, kin) for c in local]
-        if nonlocal_:
-            resp = nonlocal_[0].response
-            end = b == s0.size - 1
-            x, _ = resp.states(geom.s, h, h1, kin, x0, a == 0, end)
-            e = resp.errors(x, kin, geom.q, prob.geom.q[0])
-            tail = resp.tail(x[-1], geom.q[-1] - prob.geom.q[0]) if end else None
-            rs += [c.map_errors(geom, e, tail=tail) for c in nonlocal_]
-            # (grid point g is row (g - a) * sub of the piece's states)
-            for g in range(-(-a // ENTRY_EVERY) * ENTRY_EVERY, b + 1, ENTRY_EVERY):
-                entries[float(s0[g])] = x[(g - a) * sub].copy()
-            x0 = x[-1].copy()
-            entries[float(s0[b])] = x0
-        w = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
-        vals[a - i0:b - i0] = w[:-1].reshape(-1, sub)[:, 1:]
-    return vals, entries
+        return (path, machine, cap, c_start, prob.knots, coef, s0[ea:eb + 1], a - ea, b - ea,
+                {n: None if v is None else v[ea:eb + 1] for n, v in scales.items()},
+                local, nonlocal_, prob.geom.q[0], x, a == 0, b == s0.size - 1, sub, a)
+
+    done = share(_between_piece, len(tasks), args)
+    out = [[np.empty((i1 - i0, sub - 1)), {}] for i0, i1, _ in stretches]
+    for (j, a, b, _), (vals, found) in zip(tasks, done):
+        i0 = stretches[j][0]
+        out[j][0][a - i0:b - i0] = vals
+        out[j][1].update(found)
+    return [tuple(o) for o in out]
+
+
+def _between_piece(path: PathSpline, machine: Machine, cap, c_start, knots: np.ndarray, coef: np.ndarray,
+                   s_ext: np.ndarray, a: int, b: int, scales: dict, local: list, nonlocal_: list,
+                   q_first: np.ndarray, x0, at_start: bool, at_end: bool, sub: int, g0: int):
+    """One piece of :func:`_between` (a task for a worker): grid points a..b of the stretch
+    s_ext of the grid (g0 the grid index of a), the response model from the state x0 at a."""
+    from .constraints import kinematic
+
+    t = np.arange(1, sub) / sub
+    between = s_ext[:-1, None] + np.diff(s_ext)[:, None] * t
+    s_dense = np.concatenate([np.column_stack([s_ext[:-1], between]).ravel(), s_ext[-1:]])
+    capv = cap(s_dense) if callable(cap) else np.broadcast_to(cap, s_dense.shape)
+    geom = grid_geometry(path, machine, s_dense, capv, c_start=c_start).subset(np.arange(a * sub, b * sub + 1))
+    s_piece = geom.s
+    for name, scale in scales.items():
+        # the guarantee loop's local scales hold between grid points as at their neighbours
+        if scale is not None:
+            getattr(geom, name)[:] = np.interp(s_piece, s_ext, scale)
+    h, h1, h2 = (M @ coef for M in basis_matrices(knots, s_piece))
+    h = np.maximum(h, 0.0)
+    kin = kinematic(geom, h, h1, h2)
+    rs = [c.ratios(geom, kin) for c in local]
+    entries = {float(s_ext[a]): x0}
+    if nonlocal_:
+        resp = nonlocal_[0].response
+        x, _ = resp.states(geom.s, h, h1, kin, x0, at_start, at_end)
+        e = resp.errors(x, kin, geom.q, q_first)
+        tail = resp.tail(x[-1], geom.q[-1] - q_first) if at_end else None
+        rs += [c.map_errors(geom, e, tail=tail) for c in nonlocal_]
+        # (grid point g is row (g - g0) * sub of the piece's states)
+        n = b - a
+        for g in range(-(-g0 // ENTRY_EVERY) * ENTRY_EVERY, g0 + n + 1, ENTRY_EVERY):
+            entries[float(s_ext[a + g - g0])] = x[(g - g0) * sub].copy()
+        entries[float(s_ext[b])] = x[-1].copy()
+    w = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+    return w[:-1].reshape(-1, sub)[:, 1:], entries
 
 
 def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray | None:

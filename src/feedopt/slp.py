@@ -14,7 +14,7 @@ from scipy import sparse
 from .feed import FEED_DEGREE
 from .lp import WindowLP
 from .optimize import Problem, _band_eval
-from .workers import lent
+from .workers import share
 
 ROW_THRESHOLD = 0.5
 #: the response model's rows start at this ratio: a step of the trust region (h up by at most
@@ -462,46 +462,10 @@ def _solve_part(prob: Problem, coef: np.ndarray, windows: list, entry, max_iter:
 
 def _run_parts(prob: Problem, tasks: list) -> list:
     """:func:`_solve_part` of every task ``((g_a, g_b), coef, ...)`` on its part of ``prob``
-    (:meth:`Problem.part`), the idle workers lent to this process (workers.lent) taking some:
-    this process runs them from the first on, a thread per worker hands its worker one at a
-    time from the last on."""
-    import threading
-
-    pool, n_workers = lent() or (None, 0)
-
+    (:meth:`Problem.part`), the idle workers lent to this process taking some
+    (:func:`workers.share`)."""
     def args(k):
         (g_a, g_b), *rest = tasks[k]
         return (prob.part(g_a, g_b), *rest)
 
-    if n_workers < 1 or len(tasks) < 2:
-        return [_solve_part(*args(k)) for k in range(len(tasks))]
-    out: list = [None] * len(tasks)
-    todo = list(range(len(tasks)))
-    lock = threading.Lock()
-    failed: list = []
-
-    def take(first: bool):
-        with lock:
-            return (todo.pop(0) if first else todo.pop()) if todo else None
-
-    def feed():
-        try:
-            while (k := take(False)) is not None:
-                out[k] = pool.submit(_solve_part, *args(k)).result()
-        except BaseException as exc:  # (raised again by this process)
-            failed.append(exc)
-
-    feeders = [threading.Thread(target=feed, daemon=True) for _ in range(min(n_workers, len(tasks) - 1))]
-    for th in feeders:
-        th.start()
-    try:
-        while (k := take(True)) is not None:
-            out[k] = _solve_part(*args(k))
-        for th in feeders:
-            th.join()
-    finally:
-        with lock:
-            todo.clear()  # (an interrupt: the feeders hand out no more)
-    if failed:
-        raise failed[0]
-    return out
+    return share(_solve_part, len(tasks), args)

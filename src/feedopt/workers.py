@@ -63,8 +63,9 @@ _LENT = None
 
 class lend:
     """``with lend(pool, workers):`` the segment this process runs may hand work to
-    ``workers`` of ``pool``'s processes, which are idle: parts of its SLP sweep (slp.py, one
-    at a time to each) and chunks of its simulation to measure (simulate.py, two at most
+    ``workers`` of ``pool``'s processes, which are idle: parts of its SLP sweep (slp.py) and
+    pieces of its check between grid points (refine.py), one at a time to each
+    (:func:`share`), and chunks of its simulation to measure (simulate.py, two at most
     waiting); no lending with 0 or no pool."""
 
     def __init__(self, pool, workers: int):
@@ -84,3 +85,45 @@ class lend:
 def lent():
     """``(pool, workers)`` lent to this process's segment, or None."""
     return _LENT
+
+
+def share(fn, n_tasks: int, args) -> list:
+    """``fn(*args(k))`` for k = 0..n_tasks-1, in order, the idle workers lent to this process
+    (:func:`lent`) taking some: this process runs them from the first on, and a thread per
+    worker hands its worker one at a time from the last on (``args(k)`` is made when task k
+    is taken). What a task returns does not depend on which process ran it."""
+    import threading
+
+    pool, n_workers = lent() or (None, 0)
+    if n_workers < 1 or n_tasks < 2:
+        return [fn(*args(k)) for k in range(n_tasks)]
+    out: list = [None] * n_tasks
+    todo = list(range(n_tasks))
+    lock = threading.Lock()
+    failed: list = []
+
+    def take(first: bool):
+        with lock:
+            return (todo.pop(0) if first else todo.pop()) if todo else None
+
+    def feed():
+        try:
+            while (k := take(False)) is not None:
+                out[k] = pool.submit(fn, *args(k)).result()
+        except BaseException as exc:  # (raised again by this process)
+            failed.append(exc)
+
+    feeders = [threading.Thread(target=feed, daemon=True) for _ in range(min(n_workers, n_tasks - 1))]
+    for th in feeders:
+        th.start()
+    try:
+        while (k := take(True)) is not None:
+            out[k] = fn(*args(k))
+        for th in feeders:
+            th.join()
+    finally:
+        with lock:
+            todo.clear()  # (an interrupt: the feeders hand out no more)
+    if failed:
+        raise failed[0]
+    return out
