@@ -338,13 +338,14 @@ def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.nd
              near_errors=None) -> list[np.ndarray]:
     """``errors(idx)`` (a tuple of arrays, the first the error itself) at every one of n samples,
     measured at the middle sample of each bin of B, and at every sample of the bins whose
-    probe comes within ``near`` of the largest probe: each bin holds its probe's values, the
-    bins at the maximum their own. Those samples are measured by ``near_errors(idx, values)``
-    where given, with the probes' values to start from.
+    probe comes within ``near`` of the largest probe and is a local maximum of the probes or
+    next to one: each bin holds its probe's values, those bins their own. Those samples are
+    measured by ``near_errors(idx, values)`` where given, with the probes' values to start from.
 
     The true errors are the loops' response, smooth over a bin (0.5 ms against loops of some
     tens of Hz at most), so a bin's maximum is its middle sample's to a few parts in 10^4
-    near a peak, and the largest error of the chunk is found exactly.
+    near a peak, and the largest error of the chunk is found exactly: it lies in the bin of a
+    local maximum of the probes or in one next to it.
     """
     probe = _probes(n, B) if probes is None else probes
     if B <= 1 or n < 2 * B:
@@ -354,7 +355,17 @@ def _by_bins(n: int, B: int, errors, near: float = PROBE_NEAR_MAX, probes: np.nd
     key = vals[0]
     top = float(key.max())
     if top > 0.0:
-        hot = key >= (1.0 - near) * top
+        # Around the probes' local maxima alone: a smooth error peaks in the bin of the
+        # largest probe near it or in a bin next to that one. On an optimal schedule the
+        # error stays within ``near`` of its largest along most of a chunk (87% of the 8k
+        # wound path's bins), but it has a local maximum in 2% of them.
+        peak = np.ones(key.size, dtype=bool)
+        peak[1:] &= key[1:] >= key[:-1]
+        peak[:-1] &= key[:-1] >= key[1:]
+        around = peak.copy()
+        around[1:] |= peak[:-1]
+        around[:-1] |= peak[1:]
+        hot = (key >= (1.0 - near) * top) & around
         idx = np.flatnonzero(np.repeat(hot, B)[:n])
         for o, v in zip(out, errors(idx) if near_errors is None else near_errors(idx, vals)):
             o[idx] = v
