@@ -292,13 +292,13 @@ def setup(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf, spacing_mm: 
 
 
 def _feed_steps(feed_cap_mm_s, length_mm: float) -> np.ndarray:
-    """Where the programmed feed steps (a :class:`~feedopt.schedule.FeedCap`'s block edges
-    between different F): the slower block's F holds at the edge itself, and only a grid
-    point there holds it exactly (between grid points the refinement's tolerance applies)."""
-    edges, cap = getattr(feed_cap_mm_s, "s_edges", None), getattr(feed_cap_mm_s, "cap_mm_s", None)
-    if edges is None or cap is None or cap.size < 2:
+    """Where the programmed feed steps (:meth:`~feedopt.schedule.FeedCap.steps`; none for a
+    cap without steps): the slower block's F holds at the edge itself, and only a grid point
+    there holds it exactly (between grid points the refinement's tolerance applies)."""
+    steps = getattr(feed_cap_mm_s, "steps", None)
+    if steps is None:
         return np.zeros(0)
-    inner = edges[1:-1][cap[1:] != cap[:-1]]
+    inner = steps()
     return inner[(inner > 0.0) & (inner < length_mm)]
 
 

@@ -19,6 +19,10 @@ from . import jets
 #: Chebyshev points per knot span of the speed's interpolant (degree 19: the degree 10-point
 #: Gauss-Legendre quadrature integrates exactly, and that took the arc length before)
 _SPEED_NODES = 20
+_SPEED_K = np.arange(_SPEED_NODES)
+#: the points (first kind, in [-1, 1]) and the cosine transform that interpolates at them
+_SPEED_T = np.cos(np.pi * (_SPEED_K + 0.5) / _SPEED_NODES)
+_SPEED_DCT = np.cos(np.pi * np.outer(_SPEED_K + 0.5, _SPEED_K) / _SPEED_NODES) * (2.0 / _SPEED_NODES)
 #: default bound on how far the spline may leave the CL polyline [mm]
 DEFAULT_PATH_TOL_MM = 0.005
 #: a chord between two points of a smoothly curving stretch may also bulge by its sagitta, up to
@@ -169,12 +173,9 @@ def _arc_chebyshev(pos: interpolate.BSpline, breaks_u: np.ndarray) -> np.ndarray
     """Per knot span of ``pos``, the Chebyshev coefficients (spans, _SPEED_NODES + 1) in
     t = 2 (u - a) / (b - a) - 1 of the integral of the speed |P_u| from the span's start."""
     a, b = breaks_u[:-1], breaks_u[1:]
-    k = np.arange(_SPEED_NODES)
-    t = np.cos(np.pi * (k + 0.5) / _SPEED_NODES)
-    nodes = a[:, None] + 0.5 * (b - a)[:, None] * (t + 1.0)
+    nodes = a[:, None] + 0.5 * (b - a)[:, None] * (_SPEED_T + 1.0)
     speed = np.linalg.norm(pos(nodes, 1), axis=-1)
-    # interpolation at the Chebyshev points of the first kind is a cosine transform
-    coef = speed @ (np.cos(np.pi * np.outer(k + 0.5, k) / _SPEED_NODES) * (2.0 / _SPEED_NODES))
+    coef = speed @ _SPEED_DCT
     coef[:, 0] *= 0.5
     return C.chebint(coef, axis=1, lbnd=-1.0)
 

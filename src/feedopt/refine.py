@@ -170,7 +170,7 @@ def _between(prob: Problem, coef: np.ndarray, stretches: list, sub: int) -> list
         ea, eb = max(a - BETWEEN_MARGIN, 0), min(b + BETWEEN_MARGIN, s0.size - 1)
         return (path, machine, cap, c_start, prob.knots, coef, s0[ea:eb + 1], a - ea, b - ea,
                 {n: None if v is None else v[ea:eb + 1] for n, v in scales.items()},
-                local, nonlocal_, prob.geom.q[0], x, a == 0, b == s0.size - 1, sub, a)
+                local, nonlocal_, prob.geom.q[0], x, b == s0.size - 1, sub, a)
 
     done = share(_between_piece, len(tasks), args)
     out = [[np.empty((i1 - i0, sub - 1)), {}] for i0, i1, _ in stretches]
@@ -183,9 +183,10 @@ def _between(prob: Problem, coef: np.ndarray, stretches: list, sub: int) -> list
 
 def _between_piece(path: PathSpline, machine: Machine, cap, c_start, knots: np.ndarray, coef: np.ndarray,
                    s_ext: np.ndarray, a: int, b: int, scales: dict, local: list, nonlocal_: list,
-                   q_first: np.ndarray, x0, at_start: bool, at_end: bool, sub: int, g0: int):
+                   q_first: np.ndarray, x0, at_end: bool, sub: int, g0: int):
     """One piece of :func:`_between` (a task for a worker): grid points a..b of the stretch
-    s_ext of the grid (g0 the grid index of a), the response model from the state x0 at a."""
+    s_ext of the grid (g0 the grid index of a), the response model from the state x0 at a
+    (from rest at the segment's start, g0 = 0)."""
     from .constraints import kinematic
 
     t = np.arange(1, sub) / sub
@@ -205,13 +206,12 @@ def _between_piece(path: PathSpline, machine: Machine, cap, c_start, knots: np.n
     entries = {float(s_ext[a]): x0}
     if nonlocal_:
         resp = nonlocal_[0].response
-        x, _ = resp.states(geom.s, h, h1, kin, x0, at_start, at_end)
+        x, _ = resp.states(geom.s, h, h1, kin, x0, g0 == 0, at_end)
         e = resp.errors(x, kin, geom.q, q_first)
         tail = resp.tail(x[-1], geom.q[-1] - q_first) if at_end else None
         rs += [c.map_errors(geom, e, tail=tail) for c in nonlocal_]
-        # (grid point g is row (g - g0) * sub of the piece's states)
-        n = b - a
-        for g in range(-(-g0 // ENTRY_EVERY) * ENTRY_EVERY, g0 + n + 1, ENTRY_EVERY):
+        # (grid point g is row (g - g0) * sub of the piece's states, s_ext[a + g - g0])
+        for g in range(-(-g0 // ENTRY_EVERY) * ENTRY_EVERY, g0 + b - a + 1, ENTRY_EVERY):
             entries[float(s_ext[a + g - g0])] = x[(g - g0) * sub].copy()
         entries[float(s_ext[b])] = x[-1].copy()
     w = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)

@@ -139,6 +139,10 @@ class FeedCap:
         prev = cap[np.maximum(k - 1, 0)]
         return np.where(on_edge, np.minimum(cap[k], prev), cap[k])
 
+    def steps(self) -> np.ndarray:
+        """The block edges where the feed changes (between blocks of different F)."""
+        return self.s_edges[1:-1][self.cap_mm_s[1:] != self.cap_mm_s[:-1]]
+
 
 def feed_cap_function(s_edges: np.ndarray, feed_mm_min: np.ndarray) -> FeedCap:
     """Programmed feed as a function of s: block k (s_edges[k]..s_edges[k+1]) runs at its F."""
