@@ -439,12 +439,16 @@ def test_interrupt_exits_130_with_nothing_written(planar_run, tmp_path, monkeypa
 
 
 SIGINT_SCRIPT = r"""
-import sys
+import sys, time
 from feedopt.cli import main
 from feedopt.progress import listening
 
 def tell(stage, done, total):
     print("stage:", stage, file=sys.stderr, flush=True)
+    if stage.startswith("scheduling"):
+        # hold the run inside the stage until the test's interrupt arrives: the blade's whole
+        # run can end before a signal sent on this line would (it did, on a fast machine)
+        time.sleep(60)
 
 with listening(tell):
     main(sys.argv[1:])
