@@ -461,3 +461,28 @@ def test_between_grid_check_again_only_where_the_feed_changed(monkeypatch):
     assert np.array_equal(check.worst[:i0], full.worst[:i0])
     after = np.abs(check.worst[i1:] - full.worst[i1:])
     assert after.max() < 1e-3 * np.abs(check.worst[i0:i1] - last.worst[np.searchsorted(last.s, cand.geom.s[i0:i1])]).max()
+
+
+def test_taper_lowers_a_violation_that_outlives_a_round_harder_and_wider(monkeypatch):
+    # a dip two control points deep in the blade's optimal feed: the loops' response to its
+    # flanks keeps the contour error above its limit, and lowering the same points deeper
+    # round after round only sharpens the flanks; later rounds lower harder and wider
+    import feedopt.refine as O
+    from feedopt.pipeline import RunOptions, compute
+
+    res = compute(ROOT / "samples" / "ac5_blade.csv", ROOT / "configs" / "thesis-5axis-ac.yaml",
+                  RunOptions(verify=False))
+    sc = res.schedules[0]
+    prob, coef = sc.problem, sc.feed.coef.copy()
+    k = int(0.7 * coef.size)
+    coef[k] *= 0.5
+    coef[k + 1] *= 1.1
+    assert prob.max_ratio(coef) > 2.0
+    out = O._taper_down(prob, coef, tapers=(4,))
+    assert out is not None and prob.max_ratio(out) <= 1.0
+    assert prob.time(out)[0] < 1.25 * prob.time(coef)[0]
+    # the same points lowered by r^(-3/4) alone every round: never feasible in eight
+    monkeypatch.setattr(O, "TAPER_HARDEN", 0.0)
+    monkeypatch.setattr(O, "TAPER_WIDEN", 0)
+    monkeypatch.setattr(O, "TAPER_FLOOR", 1.0)
+    assert O._taper_down(prob, coef, tapers=(4,)) is None

@@ -18,7 +18,7 @@ from .machine import Machine
 from .optimize import _GL_X, Problem, _support_min, rebuilt, setup
 from .slp import solve
 from .workers import share
-from .start import initial_feed, lift
+from .start import _spread_min, initial_feed, lift
 from .path import PathSpline
 
 #: grid intervals checked at once for peaks between the grid points, and every how many grid
@@ -32,6 +32,9 @@ REFINE_SUB, REFINE_TOL, REFINE_ROUNDS = 4, 2e-3, 3
 #: the second solve runs when the first leaves more than this share of its time with no
 #: predicted ratio within FREE_MARGIN of its limit (the verifier's free time, on the grid)
 SPLIT_FREE_SHARE, FREE_MARGIN = 0.10, 0.10
+#: the taper's later rounds (:func:`_taper_down`): round k lowers h by r^(-3/4 (1 + HARDEN k)),
+#: by no more than FLOOR beyond r^(-3/4), with a flat bottom WIDEN k control points wider
+TAPER_HARDEN, TAPER_WIDEN, TAPER_FLOOR = 4.0, 4, 0.97
 #: a check between the grid points after a change looks this many loop memories past it
 #: (Problem.memory_s leaves e^-5 of a change's effect on the state, this e^-10)
 CHECK_MEMORY = 2.0
@@ -221,16 +224,25 @@ def _between_piece(path: PathSpline, machine: Machine, cap, c_start, knots: np.n
 def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray | None:
     """Feasible again after grid points were added, by lowering the feed around each violation
     with flanks a few control points wide (a sheer local dip would break the jerk limits, and
-    the series model's jerk terms, on its flanks), wider flanks if that fails. Each round
-    lowers h by r^(-3/4), the exact fix for a ratio growing like f^2, and repeats while a ratio
-    that grows slower is still above its limit. None when it does not get there."""
+    the series model's jerk terms, on its flanks), wider flanks if that fails. The first round
+    lowers h by r^(-3/4), the exact fix for a ratio growing like f^2; later rounds lower what
+    is still above harder and over a wider flat bottom (TAPER_HARDEN, TAPER_FLOOR,
+    TAPER_WIDEN). None when it does not get there."""
     for taper in tapers:
         trial = coef
-        for _ in range(rounds):
+        for k in range(rounds):
             worst = prob.pointwise_worst(trial)
             if worst.max() <= 1.0:
                 return trial
-            core = _support_min(prob, np.where(worst > 1.0, worst ** -0.75 * 0.998, 1.0))
+            # What is still above its limit after a round is mostly the loops' response to a
+            # dip's own flanks (the feed change before the point), which a deeper dip of the
+            # same width only sharpens: the 60k-point wound path had three such points rise
+            # 1.009 -> 1.029 over eight rounds of r^(-3/4), and the segment was scaled as a
+            # whole instead (and all its windows solved again). Round k lowers by at most
+            # TAPER_FLOOR more, over a flat bottom TAPER_WIDEN k control points wider.
+            extra = np.maximum(worst ** (-0.75 * TAPER_HARDEN * k), TAPER_FLOOR)
+            core = _support_min(prob, np.where(worst > 1.0, worst ** -0.75 * extra * 0.998, 1.0))
+            core = _spread_min(core, TAPER_WIDEN * k)
             fac = core.copy()
             for d in range(1, taper + 1):
                 ramp = 1.0 - (1.0 - core) * (1.0 - d / (taper + 1))
