@@ -6,7 +6,7 @@ verified run, and `run --jobs` on a program of several segments. Prints tables o
     python benchmarks/scale.py --shared        # also the public toolpaths in ../shared/data
                                                # (and the --jobs table on those of many segments)
     python benchmarks/scale.py --jobs-only     # only the --jobs table (with --shared: and on the public programs)
-    python benchmarks/scale.py --jobs 1,2      # the scale table with one and with two jobs
+    python benchmarks/scale.py --jobs auto,1,2 # the scale table with the default (--jobs auto), one and two jobs
 
 Every case runs in a fresh Python process, so its peak RSS (resource.getrusage) is its own.
 """
@@ -35,25 +35,32 @@ SHARED = ROOT.parent / "shared" / "data"
 _CHILD = r"""
 import json, resource, sys, time
 t0 = time.perf_counter()
-src, machine, out, jobs = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-# as `feedopt run --jobs` does: the workers start first and import feedopt while this does
+src, machine, out, jobs = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4]
+jobs = jobs if jobs == "auto" else int(jobs)
+# as `feedopt run --jobs N` does: the workers start first and import feedopt while this does
+# (with auto, the default, the run starts them once it has read and fitted the toolpath)
 from feedopt.workers import start_workers, stop_workers
-pool = start_workers(jobs)
+pool = start_workers(jobs) if jobs != "auto" else None
 from pathlib import Path
 from feedopt.pipeline import RunOptions, compute, content_hash
 from feedopt.io.reports import write_outputs
 t_import = time.perf_counter() - t0
 opts = RunOptions(jobs=jobs)
 res = compute(src, machine, opts, workers=pool)
+# (the workers waited for, so that their peak RSS is counted below)
 if pool is not None:
-    pool.shutdown(wait=True)  # (so that the workers' peak RSS is counted below)
+    pool.shutdown(wait=True)
+else:
+    import multiprocessing
+    for p in multiprocessing.active_children():
+        p.join()
 res.summary["content_hash"] = content_hash(src, machine, opts)
 t1 = time.perf_counter()
 s = write_outputs(res, Path(out), Path(src).stem, opts)
 t_write = time.perf_counter() - t1
 v = s.get("verified") or {}
 print(json.dumps({
-    "wall_s": time.perf_counter() - t0, "import_s": t_import, "write_s": t_write,
+    "wall_s": time.perf_counter() - t0, "import_s": t_import, "write_s": t_write, "jobs": res.jobs,
     "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     "worker_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
     "timings": res.timings, "cycle_s": s["cycle_time_s"], "blocks": s["blocks"], "cl": s["blocks_cl"],
@@ -67,7 +74,7 @@ print(json.dumps({
 """
 
 
-def run_case(src: Path, machine: Path, outdir: Path, jobs: int = 1) -> dict:
+def run_case(src: Path, machine: Path, outdir: Path, jobs="auto") -> dict:
     env = dict(os.environ, PYTHONHASHSEED="0")
     p = subprocess.run([sys.executable, "-c", _CHILD, str(src), str(machine), str(outdir), str(jobs)],
                        capture_output=True, text=True, env=env)
@@ -96,11 +103,11 @@ def _shared_cases() -> list:
     return out
 
 
-def scale_table(sizes, shared: bool, jobs_list=(1,)) -> None:
+def scale_table(sizes, shared: bool, jobs_list=("auto",)) -> None:
     print("## Default `feedopt run` (verification on) at program sizes, 2 cores, one process per case")
     print("stages: read+fit, optimise (SLP), simulate (first verification), rest of the guarantee loop, "
           "blocks+events, write; RSS: peak resident memory of the process (wRSS: of a --jobs worker)")
-    print(f"{'case':34} {'jobs':>4} {'CL pts':>7} {'blocks':>7} {'wall s':>7} {'s/1k':>6} {'RSS MB':>7} {'wRSS':>5} {'import':>6} "
+    print(f"{'case':34} {'jobs':>6} {'CL pts':>7} {'blocks':>7} {'wall s':>7} {'s/1k':>6} {'RSS MB':>7} {'wRSS':>5} {'import':>6} "
           f"{'fit':>6} {'optim':>7} {'sim':>6} {'guar':>5} {'blocks':>6} {'write':>6} {'cycle s':>8} "
           f"{'sim um':>7} {'sim mrad':>8} {'rounds':>6} {'free':>6}")
     with tempfile.TemporaryDirectory() as d:
@@ -117,7 +124,8 @@ def scale_table(sizes, shared: bool, jobs_list=(1,)) -> None:
             # (blocks are planned with each segment's schedule: inside schedule_verify)
             planned = t.get("plan_blocks", 0.0)
             guar = t["schedule_verify"] - t["optimize"] - t["simulate"] - planned
-            print(f"{label:34} {jobs:4d} {r['cl']:7d} {r['blocks']:7d} {r['wall_s']:7.1f} {r['wall_s'] / r['cl'] * 1e3:6.2f} "
+            used = f"auto:{r['jobs']}" if jobs == "auto" else str(jobs)
+            print(f"{label:34} {used:>6} {r['cl']:7d} {r['blocks']:7d} {r['wall_s']:7.1f} {r['wall_s'] / r['cl'] * 1e3:6.2f} "
                   f"{r['rss_mb']:7.0f} {r['worker_rss_mb']:5.0f} {r['import_s']:6.2f} {t['read_fit']:6.2f} {t['optimize']:7.1f} "
                   f"{t['simulate']:6.1f} {guar:5.1f} {t['blocks'] + planned:6.1f} {r['write_s']:6.2f} {r['cycle_s']:8.2f} "
                   f"{r['sim_um']:7.2f} {r['sim_mrad']:8.3f} {r['rounds']!s:>6} {r['free']:6.1%}", flush=True)
@@ -169,10 +177,11 @@ def main() -> None:
     ap.add_argument("--big", action="store_true", help="also the 60,000-point path")
     ap.add_argument("--shared", action="store_true", help="also the public toolpaths in ../shared/data")
     ap.add_argument("--jobs-only", action="store_true")
-    ap.add_argument("--jobs", default="1", help="the scale table's job counts, comma-separated (1,2)")
+    ap.add_argument("--jobs", default="auto", help="the scale table's job counts, comma-separated "
+                    "(auto, the command's default, or numbers: auto,1,2)")
     a = ap.parse_args()
     if not a.jobs_only:
-        scale_table((1000, 8000) + ((60000,) if a.big else ()), a.shared, tuple(int(j) for j in a.jobs.split(",")))
+        scale_table((1000, 8000) + ((60000,) if a.big else ()), a.shared, tuple(j if j == "auto" else int(j) for j in a.jobs.split(",")))
     jobs_table(a.shared)
 
 

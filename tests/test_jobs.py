@@ -43,25 +43,44 @@ def test_jobs_write_the_same_files_as_one_process(tmp_path):
     runner = CliRunner()
     outs = {}
     out = tmp_path / "out"  # (the summary names the files it wrote: the same directory)
-    # (two and three processes: this one runs segments beside its workers, the shortest first)
-    for jobs in (1, 2, 3):
+    # (two and three processes: this one runs segments beside its workers, the shortest first;
+    # auto, the default, takes the usable cores for a program of several segments)
+    for jobs in (1, 2, 3, "auto"):
         r = runner.invoke(main, ["run", str(src), "-m", str(AC), "-o", str(out), "--jobs", str(jobs), "-q"])
         assert r.exit_code == 0, r.output
         outs[jobs] = {f.name: f.read_bytes() for f in sorted(out.iterdir())}
         for f in out.iterdir():
             f.unlink()
     assert set(outs[1]) == {"passes.nc", "passes.blocks.csv", "passes.summary.json"}
-    assert outs[1] == outs[2] == outs[3]
+    assert outs[1] == outs[2] == outs[3] == outs["auto"]
     summary = outs[2]["passes.summary.json"].decode()
     assert '"spans": 3' in summary and '"jobs"' not in summary
 
 
 def test_jobs_is_checked_and_documented():
     runner = CliRunner()
-    r = runner.invoke(main, ["run", "x.csv", "-m", str(AC), "-o", "o", "--jobs", "0"])
-    assert r.exit_code == 2 and "--jobs" in r.output
+    for bad in ("0", "-2", "two", "1.5"):
+        r = runner.invoke(main, ["run", "x.csv", "-m", str(AC), "-o", "o", "--jobs", bad])
+        assert r.exit_code == 2 and "--jobs" in r.output and repr(bad) in r.output, (bad, r.output)
     r = runner.invoke(main, ["run", "--help"])
-    assert "--jobs" in r.output
+    assert "--jobs" in r.output and "auto" in r.output and "[default: auto]" in r.output
+
+
+def test_auto_jobs_use_the_cores_where_something_runs_in_parallel(monkeypatch):
+    # several segments, or one long enough for its sweep to run in parts: the usable cores,
+    # at most AUTO_MAX_JOBS; one short segment: this process alone (no worker to start)
+    from feedopt import workers as W
+
+    monkeypatch.setattr(W, "usable_cores", lambda: 8)
+    assert W.resolve_jobs("auto", 60, 1) == 1
+    assert W.resolve_jobs("auto", W.AUTO_MIN_POINTS - 1, 1) == 1
+    assert W.resolve_jobs("auto", W.AUTO_MIN_POINTS, 1) == W.AUTO_MAX_JOBS
+    assert W.resolve_jobs("auto", 60, 3) == W.AUTO_MAX_JOBS
+    monkeypatch.setattr(W, "usable_cores", lambda: 2)
+    assert W.resolve_jobs("auto", 60, 3) == 2
+    monkeypatch.setattr(W, "usable_cores", lambda: 1)
+    assert W.resolve_jobs("auto", 10 ** 6, 50) == 1
+    assert W.resolve_jobs(3, 60, 1) == 3 and W.resolve_jobs("2", 60, 1) == 2
 
 
 def test_errors_cross_from_workers_intact():

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +20,7 @@ from .blocks import BlockOptions, SegmentBlocks
 from .io.nc import Event, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .scheduling import schedule_all, segment_blocks
-from .workers import start_workers, stop_workers
+from .workers import resolve_jobs, start_workers, stop_workers
 from .verify import block_maxima, guarantee
 from .branches import plan_branches
 from .kinematics import axes_jet
@@ -332,9 +332,11 @@ class RunOptions:
     #: analytic contour model: None keeps the machine file's ``contour.model``; "series"
     #: (K1..K3 through the Jacobians) or "two-axis" (Dong's steady circle, xy/xyz machines)
     contour_model: str | None = None
-    #: worker processes for the segments of one program (between rapids and corners each
-    #: segment is its own problem); the files written are the same for any number
-    jobs: int = 1
+    #: processes for the segments of one program (between rapids and corners each segment is
+    #: its own problem) and the parts of a long one; the files written are the same for any
+    #: number. "auto": the usable cores for a long toolpath, one for a short one
+    #: (:func:`workers.resolve_jobs`)
+    jobs: int | str = 1
     #: put the run's wall time (``runtime_s``) and a UTC time stamp into the written summary;
     #: without it, the same inputs and options give byte-identical files
     stamp: bool = False
@@ -356,6 +358,8 @@ class Result:
     inverse_time: bool
     #: wall time of each stage [s] (read_fit, schedule_verify, blocks, summary); never written
     timings: dict = None
+    #: the processes the run used (``opts.jobs`` resolved); never written
+    jobs: int = 1
 
 
 def _statement_events(tp: Toolpath, st_list) -> list[Event]:
@@ -439,7 +443,8 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
             workers=None) -> Result:
     """Read, fit, schedule and block a toolpath; nothing is written. ``workers``: the
     ``opts.jobs - 1`` worker processes, already started (:func:`workers.start_workers`; the
-    caller shuts them down); else they are started once the input is read, and shut down here."""
+    caller shuts them down); else they are started once the input is read and fitted
+    (``opts.jobs`` "auto" then counts its points and segments), and shut down here."""
     t0 = time.perf_counter()
     note(f"reading {input_path}")
     tp, machine = load(input_path, machine_path, fmt=opts.fmt, tcp=opts.tcp,
@@ -447,18 +452,24 @@ def compute(input_path: str | Path, machine_path: str | Path, opts: RunOptions =
                        initial_motion=opts.initial_motion)
     machine = with_contour_model(machine, opts.contour_model)
     machine = with_tracking_model(machine, opts.tracking_model)
-    pool = workers if workers is not None else start_workers(int(opts.jobs))
-    try:
-        return _compute(t0, tp, machine, opts, pool)
-    finally:
-        if workers is None:
-            stop_workers(pool)
-
-
-def _compute(t0: float, tp: Toolpath, machine: Machine, opts: RunOptions, pool) -> Result:
     note(f"fitting splines to {len(tp)} points")
     segs = fit_segments(tp, machine, smoothing_mm=opts.smoothing_mm,
                         corner_angle_deg=opts.corner_angle_deg)
+    if workers is None:
+        opts = replace(opts, jobs=resolve_jobs(opts.jobs, len(tp), len(segs)))
+    pool = workers if workers is not None else start_workers(int(opts.jobs))
+    done = False
+    try:
+        res = _compute(t0, tp, machine, segs, opts, pool)
+        done = True
+        return res
+    finally:
+        if workers is None:
+            # (a failed or interrupted run ends its workers instead of waiting for them)
+            stop_workers(pool, now=not done)
+
+
+def _compute(t0: float, tp: Toolpath, machine: Machine, segs: list, opts: RunOptions, pool) -> Result:
     kin = machine.kinematics
     five = kin.five_axis
     coordinates = opts.coordinates or ("tcp" if tp.tcp and five else "machine")
@@ -578,7 +589,8 @@ def _compute(t0: float, tp: Toolpath, machine: Machine, opts: RunOptions, pool) 
     timings = {name: b - a for (_, a), (name, b) in zip(marks[:-1], marks[1:])}
     # (with --jobs these three are the processes' seconds, summed)
     timings.update(work_s)
-    return Result(tp, machine, segs, scheds, blocks, reports, events, summary, tcp_out, inverse_time, timings)
+    return Result(tp, machine, segs, scheds, blocks, reports, events, summary, tcp_out, inverse_time, timings,
+                  jobs=int(opts.jobs))
 
 
 def run(input_path: str | Path, machine_path: str | Path, outdir: str | Path,

@@ -17,6 +17,35 @@ def worker_env(jobs: int) -> None:
 #: what the workers of ``run --jobs`` import while they wait for their first segment
 SCHEDULING = ("feedopt.scheduling",)
 
+#: ``--jobs auto``: this many processes at most (a long segment runs in four parts at most,
+#: and each worker holds a copy of the problem it works on) ...
+AUTO_MAX_JOBS = 4
+#: ... and one process for a program of one segment with fewer CL points than this: nothing
+#: of it runs in parallel (its SLP sweep is too short for parts; the wound 1k path took 3.6 s
+#: with one job and 3.75 s with two)
+AUTO_MIN_POINTS = 2000
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity mask where the system has one)."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def resolve_jobs(jobs, n_points: int, n_segments: int) -> int:
+    """The number of processes for ``--jobs``: an integer as given; ``"auto"`` the usable
+    cores, at most AUTO_MAX_JOBS, for a program of several cutting segments or of at least
+    AUTO_MIN_POINTS points, and one process otherwise."""
+    if jobs != "auto":
+        return max(1, int(jobs))
+    if n_segments < 2 and n_points < AUTO_MIN_POINTS:
+        return 1
+    return min(usable_cores(), AUTO_MAX_JOBS)
+
 
 def start_workers(jobs: int, preload: tuple[str, ...] = SCHEDULING):
     """The worker processes of ``--jobs`` (``jobs - 1`` of them; None for one job), started now:

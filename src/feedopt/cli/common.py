@@ -22,6 +22,26 @@ def _machine_option(f):
                         envvar="FEEDOPT_MACHINE", show_envvar=True, help="Machine file (YAML).")(f)
 
 
+class JobsType(click.ParamType):
+    """``--jobs``: a number of processes (at least 1) or ``auto``."""
+
+    name = "N|auto"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) or value == "auto":
+            return value
+        text = str(value).strip().lower()
+        if text == "auto":
+            return "auto"
+        try:
+            n = int(text)
+        except ValueError:
+            self.fail(f"{value!r} is neither a number of processes nor 'auto'", param, ctx)
+        if n < 1:
+            self.fail(f"{value!r}: give at least 1 process (or 'auto')", param, ctx)
+        return n
+
+
 def _parse_start(ctx, param, value):
     if value is None:
         return None

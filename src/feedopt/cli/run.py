@@ -7,7 +7,7 @@ import sys
 import click
 
 from ..errors import FeedoptError
-from .common import (_column, _fail, _write, _input_options, _make_run_options, _out, _run_options, _StageProgress, _table,
+from .common import (JobsType, _column, _fail, _write, _input_options, _make_run_options, _out, _run_options, _StageProgress, _table,
                      _warn)
 
 
@@ -16,10 +16,11 @@ from .common import (_column, _fail, _write, _input_options, _make_run_options, 
 @click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
               help="Directory for <stem>.nc, <stem>.blocks.csv and <stem>.summary.json.")
 @_run_options
-@click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+@click.option("-j", "--jobs", type=JobsType(), default="auto", show_default=True,
               help="Processes (this one and N - 1 workers) for the program's segments (between "
                    "rapids and corners) and the parts of a long one; the files written are the "
-                   "same for any number.")
+                   "same for any number. auto: the usable cores, at most 4, for a program of "
+                   "several segments or of 2,000 points or more; else one.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors (and --json output).")
 def run(input_path, machine_path, outdir, jobs, as_json, quiet, **kw):
@@ -34,8 +35,9 @@ def run(input_path, machine_path, outdir, jobs, as_json, quiet, **kw):
     """
     from ..workers import start_workers, stop_workers
 
-    # (before the imports below: the workers import feedopt while this process does)
-    pool = start_workers(jobs)
+    # (before the imports below: the workers import feedopt while this process does; with
+    # "auto" the run starts them once it knows the toolpath's length)
+    pool = start_workers(jobs) if jobs != "auto" else None
     done = False
     try:
         from ..io.reports import dumps
