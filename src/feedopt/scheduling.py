@@ -86,14 +86,14 @@ _AHEAD = 2
 def _schedule_parallel(work: list, machine: Machine, opts, simulate: bool, jobs: int,
                        bopts: BlockOptions | None = None, pool=None) -> list:
     """:func:`_schedule_one` of every work item on ``jobs`` processes: ``jobs - 1`` workers (of
-    ``pool``, or started here) and this one. The workers take the longest segments first and
-    this process the shortest (it starts at once, while the workers still import), each worker
-    holding up to _AHEAD."""
+    ``pool``, or started here) and this one, each worker holding up to _AHEAD. All take the
+    longest segment left first, so that the last to finish are short ones; but this process
+    begins with the shortest (it starts at once, while the workers still import)."""
     import concurrent.futures as cf
     import contextlib
 
     order = sorted(range(len(work)), key=lambda k: -getattr(work[k][0].path, "length_mm", 0.0))
-    todo = list(order)  # longest first: workers take from the front, this process from the back
+    todo = list(order)  # longest first
     out = [None] * len(work)
     done = 0
     with (contextlib.nullcontext(pool) if pool is not None else start_workers(jobs)) as ex:
@@ -117,9 +117,14 @@ def _schedule_parallel(work: list, machine: Machine, opts, simulate: bool, jobs:
         note(f"scheduling segment 1 of {len(work)} ({jobs} processes)", 0, len(work))
         try:
             top_up()
+            first = True
             while todo or inflight:
                 if todo:
-                    k = todo.pop()
+                    # (the public LinuxCNC boat, 67 segments: taking the shortest every time
+                    # left this process idle for 4.4 s at the end while a worker finished a
+                    # long one)
+                    k = todo.pop() if first else todo.pop(0)
+                    first = False
                     # this process's last segment may use the workers that have no segment left
                     idle = jobs - 1 - sum(not f.done() for f in inflight) if not todo else 0
                     with lend(ex, idle):
