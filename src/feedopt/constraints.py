@@ -244,8 +244,11 @@ class TwoAxisContourError(Constraint):
         return _r([self.family], (eps, de_df * kin.df, z, z), lim, False, self.degree)
 
 
-#: the constant feeds the response model's feasible start tries: top * ratio**k
-FEED_LADDER_RATIO = 0.8
+#: the constant feeds the response model's feasible start tries: top * ratio**k (0.65 runs
+#: about a third fewer rungs than 0.8 did, the 8k wound path's start 1.09 -> 0.79 s, for the
+#: same LPs and cycle times within 1e-5 on the bundled and public inputs: the lift and the
+#: SLP shape the start anyway)
+FEED_LADDER_RATIO = 0.65
 FEED_LADDER_STEPS = 16
 #: grid points whose modal states are computed at once along a whole segment
 STATE_CHUNK = 8192
