@@ -129,3 +129,33 @@ def test_a_failed_run_ends_its_workers_at_once():
     codes = [p.exitcode for p in procs]
     assert codes == [-signal.SIGTERM] * 2, codes
     assert start_workers(1) is None
+
+
+def test_this_process_takes_the_longest_segment_left_after_its_first(monkeypatch):
+    # the workers take the longest segments first; this process begins with the shortest (it
+    # starts while they import) and then takes the longest left too, so that the last to
+    # finish are short ones (taking the shortest every time left it idle at the end)
+    import concurrent.futures as cf
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    from feedopt import scheduling as S
+
+    lengths = [5.0, 80.0, 1.0, 40.0, 20.0, 60.0, 10.0, 30.0]
+    mine = []
+
+    def fake(sg, machine, prog, lines, opts, simulate, bopts):
+        if threading.current_thread() is threading.main_thread():
+            mine.append(sg.path.length_mm)
+        time.sleep(0.002 * sg.path.length_mm)
+        return ("done", sg.path.length_mm)
+
+    monkeypatch.setattr(S, "_schedule_one", fake)
+    work = [(SimpleNamespace(path=SimpleNamespace(length_mm=L)), None, None) for L in lengths]
+    with cf.ThreadPoolExecutor(1) as pool:
+        out = S._schedule_parallel(work, None, None, False, 2, None, pool)
+    assert out == [("done", L) for L in lengths]
+    assert mine[0] == min(lengths)
+    # after its first, each of this process's segments is the longest then left
+    assert len(mine) >= 2 and mine[1:] == sorted(mine[1:], reverse=True) and mine[1] > mine[0]
