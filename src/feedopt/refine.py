@@ -35,6 +35,10 @@ SPLIT_FREE_SHARE, FREE_MARGIN = 0.10, 0.10
 #: the taper's later rounds (:func:`_taper_down`): round k lowers h by r^(-3/4 (1 + HARDEN k)),
 #: by no more than FLOOR beyond r^(-3/4), with a flat bottom WIDEN k control points wider
 TAPER_HARDEN, TAPER_WIDEN, TAPER_FLOOR = 4.0, 4, 0.97
+#: the taper's flank widths in control points, tried in turn: on the knots split by time a
+#: span is a fraction of the first solve's, and the public boat's slowest segment needed 64
+#: (with 4 and 8 alone it was scaled as a whole, twice, and every window solved again)
+TAPERS = (4, 8, 16, 32, 64)
 #: a check between the grid points after a change looks this many loop memories past it
 #: (Problem.memory_s leaves e^-5 of a change's effect on the state, this e^-10)
 CHECK_MEMORY = 2.0
@@ -221,19 +225,23 @@ def _between_piece(path: PathSpline, machine: Machine, cap, c_start, knots: np.n
     return w[:-1].reshape(-1, sub)[:, 1:], entries
 
 
-def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = (4, 8)) -> np.ndarray | None:
+def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple = TAPERS) -> np.ndarray | None:
     """Feasible again after grid points were added, by lowering the feed around each violation
     with flanks a few control points wide (a sheer local dip would break the jerk limits, and
-    the series model's jerk terms, on its flanks), wider flanks if that fails. The first round
+    the series model's jerk terms, on its flanks), wider flanks if that fails or a round makes
+    the largest ratio worse (the flanks are then too steep for the knots). The first round
     lowers h by r^(-3/4), the exact fix for a ratio growing like f^2; later rounds lower what
     is still above harder and over a wider flat bottom (TAPER_HARDEN, TAPER_FLOOR,
     TAPER_WIDEN). None when it does not get there."""
     for taper in tapers:
-        trial = coef
+        trial, last = coef, np.inf
         for k in range(rounds):
             worst = prob.pointwise_worst(trial)
             if worst.max() <= 1.0:
                 return trial
+            if worst.max() > last:
+                break
+            last = worst.max()
             # What is still above its limit after a round is mostly the loops' response to a
             # dip's own flanks (the feed change before the point), which a deeper dip of the
             # same width only sharpens: the 60k-point wound path had three such points rise
