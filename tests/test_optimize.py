@@ -481,7 +481,8 @@ def test_taper_lowers_a_violation_that_outlives_a_round_harder_and_wider(monkeyp
     out = O._taper_down(prob, coef, tapers=(4,))
     assert out is not None and prob.max_ratio(out) <= 1.0
     assert prob.time(out)[0] < 1.25 * prob.time(coef)[0]
-    # the same points lowered by r^(-3/4) alone every round: never feasible in eight
+    # the same points lowered by r^(-3/4) alone every round: a round makes it worse, and the
+    # taper gives up (without that stop it is not feasible in eight rounds either)
     monkeypatch.setattr(O, "TAPER_HARDEN", 0.0)
     monkeypatch.setattr(O, "TAPER_WIDEN", 0)
     monkeypatch.setattr(O, "TAPER_FLOOR", 1.0)

@@ -237,11 +237,12 @@ def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple 
         trial, last = coef, np.inf
         for k in range(rounds):
             worst = prob.pointwise_worst(trial)
-            if worst.max() <= 1.0:
+            top = float(worst.max())
+            if top <= 1.0:
                 return trial
-            if worst.max() > last:
+            if top > last:
                 break
-            last = worst.max()
+            last = top
             # What is still above its limit after a round is mostly the loops' response to a
             # dip's own flanks (the feed change before the point), which a deeper dip of the
             # same width only sharpens: the 60k-point wound path had three such points rise

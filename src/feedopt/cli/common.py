@@ -27,9 +27,10 @@ class JobsType(click.ParamType):
 
     name = "N|auto"
 
+    def get_metavar(self, param, ctx=None):
+        return self.name  # (click would write it in capitals, which ``auto`` is not)
+
     def convert(self, value, param, ctx):
-        if isinstance(value, int) or value == "auto":
-            return value
         text = str(value).strip().lower()
         if text == "auto":
             return "auto"
