@@ -391,12 +391,19 @@ def test_chunks_measured_by_lent_workers_simulate_as_in_this_process(counted_wor
     # same simulation, bin for bin
     from feedopt.workers import lend
 
+    from feedopt.feed import law_nodes
+    from feedopt.simulate import PathLimits
+
     m, sc = _blade_schedule()
-    path, law = sc.segment.path, sc.law
-    here = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
+    path, law = sc.segment.path, law_nodes(sc.feed, m.servo_period_s)
+    t = m.tangential
+    # (rated against the path's limits too, as a verification runs: workers rate the chunks)
+    limits = PathLimits((t.vmax, t.amax, t.jmax), sc.problem.setup_args[2])
+    here = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048, limits=limits)
     pool, handed = counted_workers(2)
     with lend(pool, 1):
-        lent = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048)
+        lent = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048, limits=limits)
+    assert here.motion_ratio is not None and here.motion_ratio.max() > 0.5
     assert len(handed) >= 2  # (ten chunks: this process runs the loops of every one)
     for f in dataclasses.fields(here):
         a, b = getattr(here, f.name), getattr(lent, f.name)
@@ -404,3 +411,57 @@ def test_chunks_measured_by_lent_workers_simulate_as_in_this_process(counted_wor
             assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), f.name
         else:
             assert np.array_equal(a, b), f.name
+
+
+@pytest.mark.parametrize("sampled", [False, True])
+@pytest.mark.parametrize("binding", ["axes", "tangential", "programmed_feed"])
+def test_motion_ratios_rated_in_the_simulation_are_those_of_the_law(sampled, binding):
+    # with PathLimits the simulation rates each chunk's commands (and the law's s) itself, a
+    # worker's task: per bin, the largest of the axis and tangential v/a/j and programmed-feed
+    # ratios that limit_ratios takes from the law on its own, in chunks of its own, exactly;
+    # each family in turn made the largest (so that each is compared at every bin)
+    from feedopt.feed import law_nodes
+    from feedopt.simulate import PathLimits
+    from feedopt.verify import limit_ratios
+
+    m, sc = _blade_schedule()
+    path = sc.segment.path
+    law = law_nodes(sc.feed, m.servo_period_s)
+    law = law.sampled() if sampled else law
+    # (for the axes no cap and loose tangential limits: the blade's programmed feed and its
+    # tangential velocity bind along most of it)
+    cap = sc.problem.setup_args[2] if binding != "axes" else None
+    scale = {"axes": (100.0, 100.0, 100.0), "tangential": (1e-2, 1e-3, 1e-5)}.get(binding)
+    if scale is not None:
+        t = m.tangential
+        m = dataclasses.replace(m, tangential=dataclasses.replace(
+            t, vmax=t.vmax * scale[0], amax=t.amax * scale[1], jmax=t.jmax * scale[2]))
+    if binding == "programmed_feed":
+        cap = type(cap)(cap.s_edges, cap.cap_mm_s / 100)
+    t = m.tangential
+    plain = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048, keep_samples=True)
+    rated = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048,
+                             limits=PathLimits((t.vmax, t.amax, t.jmax), cap))
+    # the axes' ratios per bin against the kept commands' own differences (within their
+    # rounding, as in test_chunks_and_bins_keep_the_full_rate_maxima)
+    from feedopt.simulate import bin_samples, pool_max
+
+    dt, B = m.servo_period_s, bin_samples(m.servo_period_s)
+    q_kept = plain.q_cmd[: law.size - 1]
+    for k, (kind, field) in enumerate((("velocity", "vmax"), ("acceleration", "amax"), ("jerk", "jmax")), 1):
+        lim = m.limit_array(field)
+        r = np.zeros(q_kept.shape)
+        r[k:] = np.abs(np.diff(q_kept, k, axis=0)) / dt ** k / lim
+        rounding = 2 ** k * np.spacing(np.abs(q_kept).max(axis=0)) / dt ** k / lim
+        assert np.all(np.abs(plain.axis_ratio[kind] - pool_max(r.max(axis=1), B)) <= rounding.max()), kind
+    families = limit_ratios(plain, law, m, cap)
+    motion = np.max(np.column_stack([v for k, v in families.items() if not k.startswith("contour")]), axis=1)
+    top = {k: v for k, v in families.items() if not k.startswith("contour")}
+    lead = max(top, key=lambda k: float(np.median(top[k])))
+    assert lead.startswith({"axes": "axis.", "tangential": "tangential.", "programmed_feed": "programmed"}[binding])
+    assert np.array_equal(rated.motion_ratio, motion)
+    assert np.array_equal(limit_ratios(rated, law, m, cap, largest=True)["largest"],
+                          limit_ratios(plain, law, m, cap, largest=True)["largest"])
+    for k in plain.drive_ratio:
+        assert np.array_equal(rated.drive_ratio[k], plain.drive_ratio[k]), k
+    assert np.array_equal(rated.drive_samples, plain.drive_samples)

@@ -52,6 +52,19 @@ class Simulation:
     n_samples: int = 0
     #: per bin, the largest ratio of any limit family (verify.simulate_schedule), for free time
     ratios: dict | None = None
+    #: with :class:`PathLimits`, per bin of the motion the largest ratio of the commands' limits
+    #: (axis and tangential v/a/j, the programmed feed), in place of ``axis_ratio``
+    motion_ratio: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class PathLimits:
+    """The limits of the path's own motion that a simulation rates its commands against, besides
+    the axes': tangential velocity, acceleration and jerk (mm/s, mm/s^2, mm/s^3) and the
+    programmed feed as a function of s [mm/s] (None: no cap)."""
+
+    tangential: tuple
+    feed_cap: object = None
 
 
 #: servo samples simulated at once: memory stays bounded at any program length
@@ -432,9 +445,66 @@ def _measure(kin, path: PathSpline, extra, B_probe: int, B: int, q_act: np.ndarr
     return s_ref[k], contour[k], pool_max(ori, B), pool_max(overshoot, B), pool_max(ori_over, B)
 
 
+def _motion_ratios(q: np.ndarray, q_lo: np.ndarray, off: int, lim: dict, dt: float, B: int,
+                   path_motion: tuple | None = None) -> tuple:
+    """The ratios to their limits of a chunk's commands at its motion samples, by backward
+    differences at the servo period: q, q_lo (off + mb, k) are the commands (hi + lo) with the
+    ``off`` samples before the chunk first. Returns, per kind, the largest ratio of each axis
+    (k,) and per bin of B samples the largest of any axis, then per bin the largest of all
+    kinds; with ``path_motion`` = (s, s_lo, off_s, tangential limits, feed cap, f, feed), also
+    per bin the largest of those and of the tangential and programmed-feed ratios, else None.
+    A plain function of picklable arguments: a worker's task, or this process's."""
+    mb = q.shape[0] - off
+    # (axes as rows: the reductions over the axes and over the samples both run along memory)
+    qT, loT = np.ascontiguousarray(q.T), np.ascontiguousarray(q_lo.T)
+    worst = np.zeros(mb)
+    axis_max, axis_bins = {}, {}
+    for order, (kind, _) in enumerate(_KINDS, start=1):
+        per = np.zeros(mb)
+        top = np.zeros(q.shape[1])
+        if q.shape[0] > order:
+            # (differences of the hi parts are exact; the lo parts carry the rounding)
+            d = np.abs(np.diff(qT, order, axis=1) + np.diff(loT, order, axis=1)) / dt ** order / lim[kind][:, None]
+            # column i of d is the difference ending at sample i + order of q
+            rows = d[:, max(off - order, 0):]
+            if rows.shape[1]:
+                per[mb - rows.shape[1]:] = rows.max(axis=0)
+                top = np.maximum(top, rows.max(axis=1))
+        axis_max[kind] = top
+        axis_bins[kind] = pool_max(per, B)
+        worst = np.maximum(worst, per)
+    drive = pool_max(worst, B)
+    if path_motion is None:
+        return axis_max, axis_bins, drive, None
+    s, s_lo, off_s, lim_t, cap, f, feed = path_motion
+    largest = drive.copy()
+    # (s_lo holds float32 values, whose differences are taken in float32, as the law's are)
+    s_lo32 = s_lo.astype(np.float32)
+    for k, lim_k in enumerate(lim_t, start=1):
+        r = np.zeros(mb)
+        if s.size > k:
+            d = np.abs(np.diff(s, k) + np.diff(s_lo32, k)) / dt ** k / lim_k
+            rows = d[max(off_s - k, 0):]
+            r[mb - rows.size:] = rows
+        np.maximum(largest, pool_max(r, B), out=largest)
+    if cap is not None:
+        sm = s[off_s:]
+        c = cap(sm) if callable(cap) else np.broadcast_to(cap, sm.shape)
+        f = feed.feed(sm) if f is None else f
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(np.isfinite(c) & (c > 0), f / c, 0.0)
+        np.maximum(largest, pool_max(r, B), out=largest)
+    return axis_max, axis_bins, drive, largest
+
+
+def _chunk(measure: tuple, motion: tuple | None) -> tuple:
+    """:func:`_measure` and :func:`_motion_ratios` of one chunk (None: the chunk has no motion)."""
+    return _measure(*measure), (_motion_ratios(*motion) if motion is not None else None)
+
+
 def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail_s: float | None = None,
                      keep_samples: bool = False, chunk_samples: int = CHUNK_SAMPLES,
-                     probe: bool = True) -> Simulation:
+                     probe: bool = True, limits: PathLimits | None = None) -> Simulation:
     """Simulate one segment's time law through the servo loops and measure true errors.
 
     The samples (the law's, then a settling tail holding the last command) run in chunks of
@@ -442,7 +512,8 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     sample (memory grows with the servo rate then). The loops run at every servo sample; the
     contour and orientation errors (closest points on the reference path, the costly part)
     are measured once per bin and at every sample where they peak (:func:`_by_bins`);
-    ``probe=False`` measures them at every sample.
+    ``probe=False`` measures them at every sample. With ``limits``, the commands are also
+    rated against the path's own limits (``Simulation.motion_ratio``).
     """
     dt = machine.servo_period_s
     kin = machine.kinematics
@@ -456,14 +527,25 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     extra = table_points(path, c_start, 0.0)
     t_end, s_end = float(law.times(n_law - 1, n_law)[0]), float(law.window(n_law - 1, n_law, feed=False)[1][0])
 
+    from .feed import NodeLaw
+
+    # the programmed feed along the law: an optimised feed's spline, evaluated where the
+    # ratios are (a worker), else the sampled law's
+    feed_spline = law.feed if limits is not None and isinstance(law, NodeLaw) else None
+    want_f = limits is not None and limits.feed_cap is not None and feed_spline is None
+
     def s_at(a, b):
-        # samples a..b-1 of the law's s (hi + lo), the last command held after its end
+        # samples a..b-1 of the law's s (hi + lo), the last command held after its end; and
+        # the feed at them where asked for (else None)
         out = np.full(b - a, s_end)
         lo = np.zeros(b - a)
+        f = np.zeros(b - a) if want_f else None
         k = min(b, n_law)
         if k > a:
-            _, out[: k - a], lo[: k - a], _ = law.window(a, k, feed=False)
-        return out, lo
+            _, out[: k - a], lo[: k - a], fk = law.window(a, k, feed=want_f)
+            if want_f:
+                f[: k - a] = fk
+        return out, lo, f
 
     def t_at(a, b):
         # times of samples a, a + B, ... before b (the tail's continue at the period)
@@ -482,71 +564,78 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
     nb, nb_m = -(-n // B), -(-m // B)
     parts = {k: np.zeros(nb) for k in ("t", "s_cmd", "s_ref", "pos", "ori", "over", "ori_over")}
     parts.update({k: np.zeros(nb_m) for k in ("drive", "drive_s")})
-    axis_bins = {kind: np.zeros(nb_m) for kind, _ in _KINDS}
+    if limits is not None:
+        parts["motion"] = np.zeros(nb_m)
+        axis_bins = None  # (the largest ratio of every kind is in "motion")
+    else:
+        axis_bins = {kind: np.zeros(nb_m) for kind, _ in _KINDS}
     drive_axis = {kind: np.zeros(len(machine.axes)) for kind, _ in _KINDS}
-    carry = None  # the last three commands of the previous chunk, for backward differences
+    carry = None  # the last three commands (and s) of the previous chunk, for backward differences
     kept_cmd, kept_act = [], []
     pool, n_workers = lent() or (None, 0)
     pending: dict = {}  # a chunk's first bin -> a worker's measurement of it
 
-    def put(k0: int, measured: tuple) -> None:
+    def put(k0: int, measured: tuple, rated: tuple | None) -> None:
         for key, v in zip(("s_ref", "pos", "ori", "over", "ori_over"), measured):
             parts[key][k0: k0 + v.size] = v
+        if rated is None:
+            return
+        axis_max, per_kind, drive, largest = rated
+        for kind, _ in _KINDS:
+            np.maximum(drive_axis[kind], axis_max[kind], out=drive_axis[kind])
+            if axis_bins is not None:
+                axis_bins[kind][k0: k0 + drive.size] = per_kind[kind]
+        parts["drive"][k0: k0 + drive.size] = drive
+        if largest is not None:
+            parts["motion"][k0: k0 + largest.size] = largest
 
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
-        s_c, s_lo = s_at(a - pad_lo, b + pad_hi)
+        s_c, s_lo, f_c = s_at(a - pad_lo, b + pad_hi)
         q_ext, q_ext_lo = q_of_s(s_c, s_lo, split=True)
         q_act = loops.step(q_ext, pad_lo, pad_hi)
-        q_cmd, s_c = q_ext[pad_lo: q_ext.shape[0] - pad_hi], s_c[pad_lo: s_c.size - pad_hi]
-        q_cmd_lo = q_ext_lo[pad_lo: q_ext_lo.shape[0] - pad_hi]
+        inner = slice(pad_lo, s_c.size - pad_hi)
+        q_cmd, q_cmd_lo, s_c, s_lo = q_ext[inner], q_ext_lo[inner], s_c[inner], s_lo[inner]
         if keep_samples:
             kept_cmd.append(q_cmd)
             kept_act.append(q_act)
-        # A chunk's errors are measured here or, where ``--jobs`` lends idle workers to this
-        # segment, in one of them, while this process goes on with the next chunk's commands
-        # and loops (only they carry from chunk to chunk).
         bins = slice(a // B, a // B + -(-(b - a) // B))
         parts["t"][bins] = t_at(a, b)
         parts["s_cmd"][bins] = s_c[::B]
-        task = (kin, path, extra, B if probe else 1, B, q_act, q_cmd, s_c)
-        if sum(not f.done() for f in pending.values()) < 2 * n_workers:
-            pending[bins.start] = pool.submit(_measure, *task)
-        else:
-            put(bins.start, _measure(*task))
-        for k0 in [k0 for k0, f in pending.items() if f.done()]:
-            put(k0, pending.pop(k0).result())
-        # drive ratios of the motion's commands: backward differences at the servo period
+        # the ratios of the motion's commands (the samples before m) continue from the last
+        # chunk's commands
         mb = min(b, m) - a
+        motion = None
         if mb > 0:
-            qm = q_cmd[:mb] if carry is None else np.vstack([carry[0], q_cmd[:mb]])
-            qm_lo = q_cmd_lo[:mb] if carry is None else np.vstack([carry[1], q_cmd_lo[:mb]])
-            off = 0 if carry is None else carry[0].shape[0]
-            worst = np.zeros(mb)
-            bins_m = slice(a // B, a // B + -(-mb // B))
-            for order, (kind, _) in enumerate(_KINDS, start=1):
-                r = np.zeros((mb, qm.shape[1]))
-                if qm.shape[0] > order:
-                    # (differences of the hi parts are exact; the lo parts carry the rounding)
-                    d = np.abs(np.diff(qm, order, axis=0) + np.diff(qm_lo, order, axis=0)) / dt ** order / lim[kind]
-                    # row i of d is the difference ending at sample i + order of qm
-                    first = max(off - order, 0)
-                    rows = d[first:]
-                    r[mb - rows.shape[0]:] = rows
-                drive_axis[kind] = np.maximum(drive_axis[kind], r.max(axis=0))
-                per = r.max(axis=1)
-                axis_bins[kind][bins_m] = pool_max(per, B)
-                worst = np.maximum(worst, per)
-            parts["drive"][bins_m] = pool_max(worst, B)
-            parts["drive_s"][bins_m] = s_c[:mb][::B]
-            carry = (qm[-3:], qm_lo[-3:])
+            c_q, c_lo, c_s, c_slo = carry if carry is not None else (q_cmd[:0], q_cmd_lo[:0], s_c[:0], s_lo[:0])
+            qm, qm_lo = np.vstack([c_q, q_cmd[:mb]]), np.vstack([c_lo, q_cmd_lo[:mb]])
+            path_motion = None
+            if limits is not None:
+                sm, sm_lo = np.concatenate([c_s, s_c[:mb]]), np.concatenate([c_slo, s_lo[:mb]])
+                path_motion = (sm, sm_lo, c_s.size, limits.tangential, limits.feed_cap,
+                               f_c[inner][:mb] if want_f else None, feed_spline)
+                c_s, c_slo = sm[-3:], sm_lo[-3:]
+            motion = (qm, qm_lo, c_q.shape[0], lim, dt, B, path_motion)
+            parts["drive_s"][a // B: a // B + -(-mb // B)] = s_c[:mb][::B]
+            carry = (qm[-3:], qm_lo[-3:], c_s, c_slo)
+        # A chunk's errors and ratios are measured here or, where ``--jobs`` lends idle workers
+        # to this segment, in one of them, while this process goes on with the next chunk's
+        # commands and loops (only they carry from chunk to chunk).
+        task = ((kin, path, extra, B if probe else 1, B, q_act, q_cmd, s_c), motion)
+        if sum(not f.done() for f in pending.values()) < 2 * n_workers:
+            pending[bins.start] = pool.submit(_chunk, *task)
+        else:
+            put(bins.start, *_chunk(*task))
+        for k0 in [k0 for k0, f in pending.items() if f.done()]:
+            put(k0, *pending.pop(k0).result())
     for k0, f in pending.items():
-        put(k0, f.result())
+        put(k0, *f.result())
     return Simulation(parts["t"], parts["s_cmd"], parts["s_ref"], parts["pos"], parts["ori"], parts["over"], drive_axis,
                       np.vstack(kept_cmd) if keep_samples else None,
                       np.vstack(kept_act) if keep_samples else None,
-                      parts["drive_s"], parts["drive"], parts["ori_over"], axis_bins, B, n)
+                      parts["drive_s"], parts["drive"], parts["ori_over"], axis_bins, B, n,
+                      motion_ratio=parts.get("motion"))
 
 
 def pooled(t, s_cmd, s_ref, contour, ori, overshoot, ori_over, q_cmd, q_act, machine: Machine, n_motion: int,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .machine import Machine
-from .simulate import simulate_segment
+from .simulate import PathLimits, simulate_segment
 
 #: a limit counts as binding at an instant when its ratio is at least 1 - FREE_MARGIN
 FREE_MARGIN = 0.10
@@ -46,6 +46,10 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
     def whole(x):
         return slice(0, min(nb, x.size)), x[:nb]
 
+    if largest and sim.motion_ratio is not None:
+        # the simulation rated its commands against the axes' and the path's limits already
+        put("motion", *whole(sim.motion_ratio))
+        return _contour_ratios(sim, machine, put, whole, out)
     for kind in ("velocity", "acceleration", "jerk"):
         put(f"axis.{kind}", *whole(sim.axis_ratio[kind]))
     t = machine.tangential
@@ -72,6 +76,10 @@ def limit_ratios(sim, law, machine: Machine, feed_cap=None, largest: bool = Fals
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = np.where(np.isfinite(cap) & (cap > 0), f[pre:] / cap, 0.0)
             put("programmed_feed", bins, pool_max(r, B))
+    return _contour_ratios(sim, machine, put, whole, out)
+
+
+def _contour_ratios(sim, machine: Machine, put, whole, out: dict) -> dict:
     put("contour_position", *whole(sim.contour_mm / machine.contour_position_mm))
     if np.isfinite(machine.contour_orientation_rad):
         put("contour_orientation", *whole(sim.orientation_rad / machine.contour_orientation_rad))
@@ -127,8 +135,10 @@ def simulate_schedule(machine: Machine, sc):
         sim = simulate_rotary(machine, sc)
         return replace(sim, ratios=_largest(rotary_limit_ratios(sim, sc, machine)))
     law = sc.servo_law
-    sim = simulate_segment(machine, sc.segment.path, law, sc.segment.c_start)
     cap = sc.problem.setup_args[2] if sc.problem.setup_args else None
+    t = machine.tangential
+    sim = simulate_segment(machine, sc.segment.path, law, sc.segment.c_start,
+                           limits=PathLimits((t.vmax, t.amax, t.jmax), cap))
     return replace(sim, ratios=limit_ratios(sim, law, machine, cap, largest=True))
 
 
