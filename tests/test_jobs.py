@@ -159,3 +159,25 @@ def test_this_process_takes_the_longest_segment_left_after_its_first(monkeypatch
     assert mine[0] == min(lengths)
     # after its first, each of this process's segments is the longest then left
     assert len(mine) >= 2 and mine[1:] == sorted(mine[1:], reverse=True) and mine[1] > mine[0]
+
+
+def test_a_lent_worker_plans_the_blocks_of_a_segment_being_simulated(counted_workers):
+    # one segment and two processes: while this one simulates it, the worker plans its blocks
+    # from the feed alone; the blocks and their reports are those planned in one process
+    import dataclasses
+
+    from feedopt.pipeline import RunOptions, compute
+    from feedopt.scheduling import _plan_ahead
+
+    blade = ROOT / "samples" / "ac5_blade.csv"
+    one = compute(blade, AC, RunOptions(jobs=1))
+    pool, handed = counted_workers(2)
+    two = compute(blade, AC, RunOptions(jobs=2), workers=pool)
+    assert _plan_ahead in handed
+    assert len(one.blocks) == len(two.blocks) == 1
+    for f in dataclasses.fields(one.blocks[0]):
+        assert np.array_equal(getattr(one.blocks[0], f.name), getattr(two.blocks[0], f.name)), f.name
+    a, b = one.reports[0], two.reports[0]
+    assert a.keys() == b.keys()
+    for k in a:
+        assert (a[k] == b[k]) if isinstance(a[k], dict) else np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f"), k

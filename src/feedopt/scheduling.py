@@ -13,7 +13,7 @@ from .progress import note
 from .schedule import Schedule, schedule_segment
 from .toolpath import Toolpath
 from .verify import block_maxima
-from .workers import lend, start_workers, worker_env
+from .workers import lend, lent, start_workers, worker_env
 
 # (``opts`` is a pipeline.RunOptions and ``sg`` a pipeline.Segment: the pipeline imports this
 # module, which reads their fields alone)
@@ -45,33 +45,47 @@ def _schedule_one(sg, machine: Machine, prog: np.ndarray, lines: np.ndarray, opt
         # only if a round of the guarantee loop repairs the segment
         sc.problem.compact()
     t1 = time.perf_counter()
-    sim = None
+    sim = ahead = None
+    blocks_here = bopts is not None and not getattr(sc, "rotary", False)
     if simulate:
         from .verify import simulate_schedule
 
+        if blocks_here and sc.feed is not None and lent() is not None:
+            # the blocks follow from the feed alone: a lent worker plans them while this process
+            # simulates (the simulation's chunks go to it as well, and wait in turn)
+            ahead = lent()[0].submit(_plan_ahead, sc.segment, sc.feed, sc.period_s, machine, lines, bopts)
         sim = simulate_schedule(machine, sc)
         if hasattr(sc, "release_law"):
             sc.release_law()  # (not worth its bytes through a pipe, nor its memory until asked for)
     t2 = time.perf_counter()
     planned = None
-    if bopts is not None and not getattr(sc, "rotary", False):
+    if blocks_here:
         # (the blocks too are the segment's alone: planned where it is, kept where the guarantee
         # loop leaves the segment as it was)
-        planned = (sc.feed, *segment_blocks(sc, machine, lines, bopts, sim))
+        planned = (sc.feed, *segment_blocks(sc, machine, lines, bopts, sim,
+                                            blocks=ahead.result() if ahead is not None else None))
     return sc, sim, (t1 - t0, t2 - t1, time.perf_counter() - t2), planned
 
 
-def segment_blocks(sc, machine: Machine, lines: np.ndarray, bopts: BlockOptions, sim=None
-                   ) -> tuple[SegmentBlocks, dict]:
-    """A schedule's NC blocks and their report (an orientation-only move's too), with the
-    simulation's own per-block maxima beside the model's (NaN: not verified)."""
+def _plan_ahead(segment, feed, period_s: float, machine: Machine, lines: np.ndarray, bopts: BlockOptions
+                ) -> SegmentBlocks:
+    """:func:`blocks.plan_blocks` of an optimised feed (a task for a worker: the schedule's
+    segment and feed, without its problem)."""
+    return plan_blocks(Schedule(segment, None, None, feed=feed, period_s=period_s), machine, lines, bopts)
+
+
+def segment_blocks(sc, machine: Machine, lines: np.ndarray, bopts: BlockOptions, sim=None,
+                   blocks: SegmentBlocks | None = None) -> tuple[SegmentBlocks, dict]:
+    """A schedule's NC blocks (``blocks``: planned already) and their report (an
+    orientation-only move's too), with the simulation's own per-block maxima beside the
+    model's (NaN: not verified)."""
     if getattr(sc, "rotary", False):
         from .rotary import plan_rotary_blocks, rotary_report
 
         bl = plan_rotary_blocks(sc, machine, lines, bopts)
         rep = rotary_report(sc, bl, machine)
     else:
-        bl = plan_blocks(sc, machine, lines, bopts)
+        bl = plan_blocks(sc, machine, lines, bopts) if blocks is None else blocks
         rep = block_report(sc, bl)
     pos, ori = block_maxima(bl.t_edges, sim) if sim is not None else (np.full(bl.t_edges.size - 1, np.nan),) * 2
     rep["sim_contour_position_um"], rep["sim_contour_orientation_mrad"] = pos * 1000, ori * 1000
