@@ -445,16 +445,18 @@ def _measure(kin, path: PathSpline, extra, B_probe: int, B: int, q_act: np.ndarr
     return s_ref[k], contour[k], pool_max(ori, B), pool_max(overshoot, B), pool_max(ori_over, B)
 
 
-def _motion_ratios(q: np.ndarray, q_lo: np.ndarray, off: int, lim: dict, dt: float, B: int,
-                   path_motion: tuple | None = None) -> tuple:
-    """The ratios to their limits of a chunk's commands at its motion samples, by backward
-    differences at the servo period: q, q_lo (off + mb, k) are the commands (hi + lo) with the
-    ``off`` samples before the chunk first. Returns, per kind, the largest ratio of each axis
-    (k,) and per bin of B samples the largest of any axis, then per bin the largest of all
-    kinds; with ``path_motion`` = (s, s_lo, off_s, tangential limits, feed cap, f, feed), also
-    per bin the largest of those and of the tangential and programmed-feed ratios, else None.
-    A plain function of picklable arguments: a worker's task, or this process's."""
-    mb = q.shape[0] - off
+def _motion_ratios(q_before: np.ndarray, lo_before: np.ndarray, q_chunk: np.ndarray, lo_chunk: np.ndarray,
+                   mb: int, lim: dict, dt: float, B: int, path_motion: tuple | None = None) -> tuple:
+    """The ratios to their limits of a chunk's commands at its first mb samples (its motion),
+    by backward differences at the servo period: the commands (hi + lo) are the chunk's
+    (q_chunk, lo_chunk) after the last ones of the chunk before (q_before, lo_before). Returns,
+    per kind, the largest ratio of each axis (k,) and per bin of B samples the largest of any
+    axis, then per bin the largest of all kinds; with ``path_motion`` = (s_before, s_lo_before,
+    s, s_lo, mb, tangential limits, feed cap, f, feed), also per bin the largest of those and
+    of the tangential and programmed-feed ratios, else None. A plain function of picklable
+    arguments: a worker's task, or this process's."""
+    off = q_before.shape[0]
+    q, q_lo = np.vstack([q_before, q_chunk[:mb]]), np.vstack([lo_before, lo_chunk[:mb]])
     # (axes as rows: the reductions over the axes and over the samples both run along memory)
     qT, loT = np.ascontiguousarray(q.T), np.ascontiguousarray(q_lo.T)
     worst = np.zeros(mb)
@@ -476,7 +478,9 @@ def _motion_ratios(q: np.ndarray, q_lo: np.ndarray, off: int, lim: dict, dt: flo
     drive = pool_max(worst, B)
     if path_motion is None:
         return axis_max, axis_bins, drive, None
-    s, s_lo, off_s, lim_t, cap, f, feed = path_motion
+    s_before, s_lo_before, s, s_lo, _, lim_t, cap, f, feed = path_motion
+    off_s = s_before.size
+    s, s_lo = np.concatenate([s_before, s[:mb]]), np.concatenate([s_lo_before, s_lo[:mb]])
     largest = drive.copy()
     # (s_lo holds float32 values, whose differences are taken in float32, as the law's are)
     s_lo32 = s_lo.astype(np.float32)
@@ -609,16 +613,16 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         motion = None
         if mb > 0:
             c_q, c_lo, c_s, c_slo = carry if carry is not None else (q_cmd[:0], q_cmd_lo[:0], s_c[:0], s_lo[:0])
-            qm, qm_lo = np.vstack([c_q, q_cmd[:mb]]), np.vstack([c_lo, q_cmd_lo[:mb]])
+            # (the chunk's own arrays, which its measurement has too: a worker gets them once)
             path_motion = None
             if limits is not None:
-                sm, sm_lo = np.concatenate([c_s, s_c[:mb]]), np.concatenate([c_slo, s_lo[:mb]])
-                path_motion = (sm, sm_lo, c_s.size, limits.tangential, limits.feed_cap,
+                path_motion = (c_s, c_slo, s_c, s_lo, mb, limits.tangential, limits.feed_cap,
                                f_c[inner][:mb] if want_f else None, feed_spline)
-                c_s, c_slo = sm[-3:], sm_lo[-3:]
-            motion = (qm, qm_lo, c_q.shape[0], lim, dt, B, path_motion)
+            motion = (c_q, c_lo, q_cmd, q_cmd_lo, mb, lim, dt, B, path_motion)
             parts["drive_s"][a // B: a // B + -(-mb // B)] = s_c[:mb][::B]
-            carry = (qm[-3:], qm_lo[-3:], c_s, c_slo)
+            last = slice(max(0, mb - 3), mb)
+            carry = (np.vstack([c_q, q_cmd[last]])[-3:], np.vstack([c_lo, q_cmd_lo[last]])[-3:],
+                     np.concatenate([c_s, s_c[last]])[-3:], np.concatenate([c_slo, s_lo[last]])[-3:])
         # A chunk's errors and ratios are measured here or, where ``--jobs`` lends idle workers
         # to this segment, in one of them, while this process goes on with the next chunk's
         # commands and loops (only they carry from chunk to chunk).
