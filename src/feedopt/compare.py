@@ -52,7 +52,9 @@ def _cap(sc):
 def _ratios(sim, law, machine, cap) -> dict:
     if getattr(cap, "rotary", False):
         return rotary_limit_ratios(sim, cap, machine)
-    return limit_ratios(sim, law, machine, cap)
+    # (free time reads the largest ratio per bin alone; the run's own simulations rated
+    # their commands as they ran, and keep only that)
+    return limit_ratios(sim, law, machine, cap, largest=True)
 
 
 def _figures(name: str, runs, machine) -> dict:
