@@ -487,3 +487,41 @@ def test_taper_lowers_a_violation_that_outlives_a_round_harder_and_wider(monkeyp
     monkeypatch.setattr(O, "TAPER_WIDEN", 0)
     monkeypatch.setattr(O, "TAPER_FLOOR", 1.0)
     assert O._taper_down(prob, coef, tapers=(4,)) is None
+
+
+def test_worst_since_evaluates_again_only_around_a_change(monkeypatch):
+    # the largest ratio at every grid point, evaluated again only from the last kept state
+    # before each changed stretch to six loop memories after it, is the whole evaluation's
+    # (e^-30 of a change is left past that); and the whole one is every ratio's largest
+    import feedopt.optimize as O
+    from feedopt.pipeline import RunOptions, compute
+
+    res = compute(ROOT / "samples" / "ac5_hemisphere_head.csv", ROOT / "configs" / "demo-5axis-ac-head.yaml",
+                  RunOptions(verify=False))
+    prob = res.schedules[0].problem
+    prob.expand()
+    coef = res.schedules[0].feed.coef.copy()
+    # (small pieces and entries: the hemisphere's grid holds many of each)
+    monkeypatch.setattr(O, "STATE_CHUNK", 97)
+    monkeypatch.setattr(O, "ENTRY_EVERY", 16)
+    n = prob.geom.s.size
+    every = np.max(np.column_stack(list(prob.ratio_values(coef).values())), axis=1)
+    np.testing.assert_allclose(prob.pointwise_worst(coef), every, rtol=1e-12, atol=0)
+    seen = prob.worst_since(coef)
+    rows = []
+    inner = O.Problem._worst_rows
+
+    def counted(self, c, a, b, x0):
+        rows.append(b - a + 1)
+        return inner(self, c, a, b, x0)
+
+    monkeypatch.setattr(O.Problem, "_worst_rows", counted)
+    bumped = coef.copy()
+    for j in (coef.size // 10, 3 * coef.size // 4):
+        bumped[j - 1:j + 2] *= 0.8                       # the feed lowered at two places
+    again = prob.worst_since(bumped, seen)
+    assert len(rows) == 2 and sum(rows) < 0.8 * n  # (two stretches, the rows between them kept)
+    whole = np.max(np.column_stack(list(prob.ratio_values(bumped).values())), axis=1)
+    assert np.abs(whole - seen[1]).max() > 1e-3                      # (the change shows)
+    np.testing.assert_allclose(again[1], whole, rtol=1e-12, atol=0)
+    assert prob.worst_since(bumped, again) is again                  # nothing changed since

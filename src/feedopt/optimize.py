@@ -27,6 +27,9 @@ SHORT_CHORD = 3.0
 RESPONSE_MARGIN = 0.005
 #: grid points whose ratios (with their partials) are evaluated at once along a whole segment
 POINT_CHUNK = 32768
+#: every how many grid points :meth:`Problem.worst_since` keeps the response model's state, and
+#: how many loop memories after a change of the feed it evaluates the ratios again
+ENTRY_EVERY, SINCE_MEMORIES = 256, 6.0
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -200,7 +203,81 @@ class Problem:
 
     def pointwise_worst(self, coef) -> np.ndarray:
         """The largest |ratio| at every grid point."""
+        if self.grid_size is None:
+            # (each constraint's largest as it comes: a quarter faster than every ratio kept)
+            return self._worst_rows(coef, 0, self.geom.s.size - 1, None)[0]
         return np.max(np.column_stack(list(self.ratio_values(coef).values())), axis=1)
+
+    def worst_since(self, coef, seen: tuple | None = None) -> tuple:
+        """:meth:`pointwise_worst` as ``seen = (coef, worst, states)``, the states of the
+        response model at every ENTRY_EVERY-th grid point; given the ``seen`` of an earlier
+        feed, only the grid points whose ratios the change can move are evaluated again.
+
+        Those run from the first entry before the changed control points' supports to
+        SINCE_MEMORIES loop memories (:attr:`memory_s`) after them, from the state kept there:
+        past that, e^-30 of the change's effect is left (the largest ratio moves by 1e-13 of the
+        change there). A repair that lowers the feed at a few places costs the stretches around
+        them, not the whole segment.
+        """
+        n = self.geom.s.size
+        if seen is None or seen[0].shape != coef.shape or seen[1].size != n:
+            worst, states = self._worst_rows(coef, 0, n - 1, None)
+            return coef.copy(), worst, states
+        last, worst, states = seen
+        moved = np.flatnonzero(last != coef)
+        if not moved.size:
+            return seen
+        s, knots = self.geom.s, self.knots
+        span = SINCE_MEMORIES * self.memory_s
+        stretches: list = []
+        for run in np.split(moved, np.flatnonzero(np.diff(moved) > 1) + 1):
+            lo = int(np.searchsorted(s, knots[run[0]], side="left"))
+            hi = min(int(np.searchsorted(s, knots[min(run[-1] + FEED_DEGREE + 1, knots.size - 1)], side="right")),
+                     n - 1)
+            a = (lo // ENTRY_EVERY) * ENTRY_EVERY if self.nonlocal_constraints else lo
+            b = self.index_after(coef, hi, span) if span > 0 else hi
+            if stretches and a <= stretches[-1][1]:
+                stretches[-1][1] = max(stretches[-1][1], b)
+            else:
+                stretches.append([a, b])
+        worst, states = worst.copy(), dict(states)
+        for a, b in stretches:
+            w, found = self._worst_rows(coef, a, b, states.get(a) if a > 0 else None)
+            worst[a:b + 1] = w
+            states.update(found)
+        return coef.copy(), worst, states
+
+    def _worst_rows(self, coef, a: int, b: int, x0) -> tuple[np.ndarray, dict]:
+        """The largest |ratio| at grid points a..b, the response model run from the state x0
+        at a (rest at the segment's start), STATE_CHUNK points at a time; and its states at
+        the ENTRY_EVERY-th grid points among them."""
+        n = self.geom.s.size
+        nl = self.nonlocal_constraints
+        local = [c for c in self.constraints if not getattr(c, "nonlocal_", False)]
+        worst = np.empty(b - a + 1)
+        states: dict = {}
+        g = a
+        while True:
+            e = min(b, g + STATE_CHUNK) if b > g else b
+            idx = np.arange(g, e + 1)
+            h, h1, h2 = self._rows_jet(coef, idx)
+            h = np.maximum(h, 0.0)
+            geom = self.geom.subset(idx)
+            kin = kinematic(geom, h, h1, h2)
+            rs = [c.ratios(geom, kin) for c in local]
+            if nl:
+                resp = nl[0].response
+                x, _ = resp.states(geom.s, h, h1, kin, x0, g == 0, e == n - 1)
+                err = resp.errors(x, kin, geom.q, self.geom.q[0])
+                tail = resp.tail(x[-1], self.geom.q[-1] - self.geom.q[0]) if e == n - 1 else None
+                rs += [c.map_errors(geom, err, tail=tail) for c in nl]
+                for k in range(-(-g // ENTRY_EVERY) * ENTRY_EVERY, e + 1, ENTRY_EVERY):
+                    states[k] = x[k - g].copy()
+                x0 = x[-1]
+            worst[g - a:e - a + 1] = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+            if e >= b:
+                return worst, states
+            g = e
 
     def max_ratio(self, coef) -> float:
         return float(self.pointwise_worst(coef).max())

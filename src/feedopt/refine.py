@@ -233,10 +233,12 @@ def _taper_down(prob: Problem, coef: np.ndarray, rounds: int = 8, tapers: tuple 
     lowers h by r^(-3/4), the exact fix for a ratio growing like f^2; later rounds lower what
     is still above harder and over a wider flat bottom (TAPER_HARDEN, TAPER_FLOOR,
     TAPER_WIDEN). None when it does not get there."""
+    seen = None  # (each round evaluates again only around what the last one lowered)
     for taper in tapers:
         trial, last = coef, np.inf
         for k in range(rounds):
-            worst = prob.pointwise_worst(trial)
+            seen = prob.worst_since(trial, seen)
+            worst = seen[1]
             top = float(worst.max())
             if top <= 1.0:
                 return trial

@@ -166,14 +166,18 @@ def schedule_segment(segment, machine: Machine, programmed_feed_mm_min: np.ndarr
                                 machine.servo_period_s)
         return Schedule(segment, law, prob, None, v, machine.servo_period_s)
     feed, prob = optimize_segment(path, machine, cap, spacing_mm, segment.c_start, use_programmed)
-    r = prob.max_ratio(feed.coef)
+    # (the schedule's predictions are these ratios: on a long segment one evaluation of the
+    # response model along it costs a second)
+    preds = prob.ratio_values(feed.coef)
+    r = max((float(v.max()) for v in preds.values()), default=0.0)
     f_inner = feed.feed(prob.geom.s[1:-1])
     if r > 1.0 + 1e-9 or f_inner.size and f_inner.min() <= 1e-6 * machine.tangential.vmax:
         k = int(np.argmin(f_inner)) + 1
         s_bad = float(prob.geom.s[k])
-        preds = prob.ratio_values(feed.coef)
         name = max(preds, key=lambda n: preds[n][k])
         where = f" near line {line_of(s_bad)}" if line_of else ""
         raise FeedoptError(f"no feasible feed{where} (s = {s_bad:.3f} mm): {name} cannot be met "
                            "even at a crawl; check that limit in the machine file")
-    return Schedule(segment, None, prob, feed, period_s=machine.servo_period_s)
+    sc = Schedule(segment, None, prob, feed, period_s=machine.servo_period_s)
+    sc._predicted = preds
+    return sc
