@@ -380,7 +380,7 @@ class ResponseContour(ContourError):
         while a < n - 1:
             b = min(n - 1, a + STATE_CHUNK)
             idx = np.arange(a, b + 1)
-            g = geom.subset(idx)
+            g = geom.rows(a, b)
             kp = kinematic(g, h[idx], h1[idx], h2[idx])
             x, _ = self.response.states(g.s, h[idx], h1[idx], kp, x0, a == 0, b == n - 1)
             e[idx] = self.response.errors(x, kp, g.q, geom.q[0])

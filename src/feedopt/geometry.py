@@ -80,6 +80,17 @@ class GridGeometry:
 
         return GridGeometry(**{f.name: part(f.name) for f in fields(self)})
 
+    def rows(self, a: int, b: int) -> "GridGeometry":
+        """The geometry at grid points a..b as views of this one's arrays (:meth:`subset`
+        copies them): for reading alone, as the evaluation of the ratios along a grid does."""
+        from dataclasses import fields
+
+        def part(name):
+            v = getattr(self, name)
+            return v if v is None or name in self._WHOLE else v[a:b + 1]
+
+        return GridGeometry(**{f.name: part(f.name) for f in fields(self)})
+
 
 def grid_geometry(path: PathSpline, machine: Machine, s: np.ndarray, feed_cap_mm_s: np.ndarray,
                   c_start: float | None = None) -> GridGeometry:

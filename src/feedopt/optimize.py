@@ -147,7 +147,7 @@ class Problem:
             idx = np.arange(g, b + 1)
             h, h1, h2 = self._rows_jet(coef, idx)
             h = np.maximum(h, 0.0)
-            geom = self.geom.subset(idx)
+            geom = self.geom.rows(g, b)
             x, _ = c.response.states(geom.s, h, h1, kinematic(geom, h, h1, h2), x0, g == 0, False)
             x0, g = x[-1], b
         return x0
@@ -190,7 +190,7 @@ class Problem:
         out: dict = {}
         for a in range(0, n, POINT_CHUNK):
             idx = np.arange(a, min(n, a + POINT_CHUNK))
-            g = self.geom.subset(idx)
+            g = self.geom.rows(a, idx[-1])
             kin = kinematic(g, h[idx], h1[idx], h2[idx])
             rs = [c.ratios(g, kin) for c in local]
             if nl:
@@ -262,7 +262,7 @@ class Problem:
             idx = np.arange(g, e + 1)
             h, h1, h2 = self._rows_jet(coef, idx)
             h = np.maximum(h, 0.0)
-            geom = self.geom.subset(idx)
+            geom = self.geom.rows(g, e)
             kin = kinematic(geom, h, h1, h2)
             rs = [c.ratios(geom, kin) for c in local]
             if nl:

@@ -452,7 +452,7 @@ def polyline_deviation(path: PathSpline, P_mm: np.ndarray, samples: int = 6) -> 
     t = np.arange(1, samples) / samples
     s = (s_fit[:-1, None] + np.diff(s_fit)[:, None] * t).ravel()
     chord = np.repeat(np.searchsorted(cl, np.arange(s_fit.size - 1), side="right") - 1, t.size)
-    X = path.position(s)[0]
+    X = path.point(s)  # (the value alone: the jet of four derivatives costs four evaluations)
     a, ab = P[chord], P[chord + 1] - P[chord]
     lam = np.clip(np.einsum("nk,nk->n", X - a, ab) / np.maximum(np.einsum("nk,nk->n", ab, ab), 1e-300), 0, 1)
     d = np.linalg.norm(X - (a + lam[:, None] * ab), axis=-1)

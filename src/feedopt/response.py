@@ -156,11 +156,13 @@ def _phi(z: np.ndarray, kmax: int = 5) -> np.ndarray:
         for k in range(1, kmax + 1):
             ph = (ph - 1.0 / factorial(k - 1)) / zl
             flat[k, big] = ph
-    idx = np.flatnonzero(small)
-    if idx.size:
-        zs = zf[idx]
+    every = big.size == 0
+    idx = slice(None) if every else np.flatnonzero(small)
+    zs = zf if every else zf[idx]
+    if zs.size:
         top = kmax + 12
         ph = np.exp(zs / (top + 1)) / factorial(top)
+        # (written as a slice where every entry is small, as on a fine grid)
         for k in range(top, 0, -1):
             ph = zs * ph + 1.0 / factorial(k - 1)   # now phi_{k-1}
             if 1 <= k - 1 <= kmax:
