@@ -181,3 +181,36 @@ def test_a_lent_worker_plans_the_blocks_of_a_segment_being_simulated(counted_wor
     assert a.keys() == b.keys()
     for k in a:
         assert (a[k] == b[k]) if isinstance(a[k], dict) else np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f"), k
+
+
+def test_shared_slots_hand_arrays_and_an_object_over_and_leave_nothing(tmp_path, monkeypatch):
+    # the files a simulation hands its chunks to workers through: what is put is read back
+    # (read-only), a slot is taken until released, an object is read once per process and
+    # kept, and closing removes every file; without room (or the file system) there are none
+    import pickle
+
+    from feedopt import workers
+
+    monkeypatch.setattr(workers, "SHARED_DIR", str(tmp_path))
+    slots = workers.SharedSlots(2, 1000)
+    assert slots.ready and len(list(tmp_path.iterdir())) == 2
+    a, b = np.arange(12.0).reshape(4, 3), np.arange(5, dtype=np.float32)
+    k, desc = slots.put((a, b))
+    ra, rb = workers.shared_arrays(desc)
+    assert np.array_equal(ra, a) and np.array_equal(rb, b) and rb.dtype == np.float32
+    assert not ra.flags.writeable
+    assert slots.put((a,)) is not None and slots.put((a,)) is None          # two slots, both taken
+    slots.release(k)
+    assert slots.put((np.zeros(200),)) is None                              # 1600 bytes: too big
+    k2, desc2 = slots.put((a + 1.0,))
+    assert k2 == k and np.array_equal(workers.shared_arrays(desc2)[0], a + 1.0)
+    ref = slots.put_object({"x": a})
+    assert np.array_equal(workers.shared_object(ref)["x"], a)
+    assert workers.shared_object(ref) is workers.shared_object(ref)          # read once, kept
+    # (a descriptor is pickled into a task: it crosses as it is)
+    assert pickle.loads(pickle.dumps(ref)) == ref
+    slots.close()
+    assert list(tmp_path.iterdir()) == [] and not slots.ready
+    monkeypatch.setattr(workers, "SHARED_DIR", str(tmp_path / "missing"))
+    none = workers.SharedSlots(2, 1000)
+    assert not none.ready and none.put((a,)) is None and none.put_object(a) is None

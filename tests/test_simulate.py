@@ -386,13 +386,25 @@ def test_a_c_axis_wound_through_many_turns_measures_the_same_drive_ratios():
     np.testing.assert_allclose(far.contour_mm, near.contour_mm, rtol=0, atol=1e-7)
 
 
-def test_chunks_measured_by_lent_workers_simulate_as_in_this_process(counted_workers):
+@pytest.mark.parametrize("shared", [True, False])
+def test_chunks_measured_by_lent_workers_simulate_as_in_this_process(counted_workers, shared, monkeypatch,
+                                                                     tmp_path):
     # with --jobs, a one-segment program's chunks are measured by idle workers as well: the
-    # same simulation, bin for bin
+    # same simulation, bin for bin, whether the chunks reach them through shared files (where
+    # there is a memory file system; none is left behind) or through their pipes
+    import os
+
+    from feedopt import workers
+    from feedopt.feed import law_nodes
+    from feedopt.simulate import PathLimits, _chunk_of, _chunk_shared
     from feedopt.workers import lend
 
-    from feedopt.feed import law_nodes
-    from feedopt.simulate import PathLimits
+    if shared and not os.path.isdir(workers.SHARED_DIR):
+        pytest.skip(f"no {workers.SHARED_DIR} here: the pipes are what runs")
+    if not shared:
+        monkeypatch.setattr(workers, "SHARED_DIR", str(tmp_path / "none"))
+    ours = (lambda: {f for f in os.listdir(workers.SHARED_DIR) if f.startswith("feedopt-")}) if shared else set
+    before = ours()
 
     m, sc = _blade_schedule()
     path, law = sc.segment.path, law_nodes(sc.feed, m.servo_period_s)
@@ -405,6 +417,8 @@ def test_chunks_measured_by_lent_workers_simulate_as_in_this_process(counted_wor
         lent = simulate_segment(m, path, law, sc.segment.c_start, chunk_samples=2048, limits=limits)
     assert here.motion_ratio is not None and here.motion_ratio.max() > 0.5
     assert len(handed) >= 2  # (ten chunks: this process runs the loops of every one)
+    assert set(handed) == {_chunk_shared if shared else _chunk_of}
+    assert ours() == before
     for f in dataclasses.fields(here):
         a, b = getattr(here, f.name), getattr(lent, f.name)
         if isinstance(a, dict):

@@ -17,7 +17,7 @@ import numpy as np
 from .machine import Machine
 from .closest import Reference, closest_orientation_near, closest_points_near, split_orientation_ends
 from .path import PathSpline
-from .workers import lent
+from .workers import SharedSlots, lent, shared_arrays, shared_object
 
 
 @dataclass(frozen=True)
@@ -501,9 +501,28 @@ def _motion_ratios(q_before: np.ndarray, lo_before: np.ndarray, q_chunk: np.ndar
     return axis_max, axis_bins, drive, largest
 
 
-def _chunk(measure: tuple, motion: tuple | None) -> tuple:
-    """:func:`_measure` and :func:`_motion_ratios` of one chunk (None: the chunk has no motion)."""
-    return _measure(*measure), (_motion_ratios(*motion) if motion is not None else None)
+def _chunk_of(arrays: tuple, small: tuple) -> tuple:
+    """:func:`_measure` and :func:`_motion_ratios` of one chunk: ``arrays`` its actual and
+    commanded axes, the commands' lo parts, s and its lo parts (q_act, q_cmd, q_lo, s, s_lo);
+    ``small`` the rest of both calls' arguments ((kin, path, extra, B_probe, B), and None
+    where the chunk has no motion, else (the commands and s before it, mb, the limits, dt,
+    the path's limits or None))."""
+    q_act, q_cmd, q_lo, s_c, s_lo = arrays
+    (kin, path, extra, B_probe, B), motion = small
+    measured = _measure(kin, path, extra, B_probe, B, q_act, q_cmd, s_c)
+    if motion is None:
+        return measured, None
+    c_q, c_lo, mb, lim, dt, pm = motion
+    if pm is not None:
+        pm = (pm[0], pm[1], s_c, s_lo, mb, *pm[2:])
+    return measured, _motion_ratios(c_q, c_lo, q_cmd, q_lo, mb, lim, dt, B, pm)
+
+
+def _chunk_shared(desc, ref, bins: tuple, motion) -> tuple:
+    """:func:`_chunk_of` with the chunk's arrays in a shared slot and the segment's kinematics,
+    path and extra reference points in a shared object (a worker's task; ``bins`` are
+    (B_probe, B))."""
+    return _chunk_of(shared_arrays(desc), (shared_object(ref) + tuple(bins), motion))
 
 
 def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail_s: float | None = None,
@@ -593,48 +612,65 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
         if largest is not None:
             parts["motion"][k0: k0 + largest.size] = largest
 
-    for a in range(0, n, chunk):
-        b = min(n, a + chunk)
-        pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
-        s_c, s_lo, f_c = s_at(a - pad_lo, b + pad_hi)
-        q_ext, q_ext_lo = q_of_s(s_c, s_lo, split=True)
-        q_act = loops.step(q_ext, pad_lo, pad_hi)
-        inner = slice(pad_lo, s_c.size - pad_hi)
-        q_cmd, q_cmd_lo, s_c, s_lo = q_ext[inner], q_ext_lo[inner], s_c[inner], s_lo[inner]
-        if keep_samples:
-            kept_cmd.append(q_cmd)
-            kept_act.append(q_act)
-        bins = slice(a // B, a // B + -(-(b - a) // B))
-        parts["t"][bins] = t_at(a, b)
-        parts["s_cmd"][bins] = s_c[::B]
-        # the ratios of the motion's commands (the samples before m) continue from the last
-        # chunk's commands
-        mb = min(b, m) - a
-        motion = None
-        if mb > 0:
-            c_q, c_lo, c_s, c_slo = carry if carry is not None else (q_cmd[:0], q_cmd_lo[:0], s_c[:0], s_lo[:0])
-            # (the chunk's own arrays, which its measurement has too: a worker gets them once)
-            path_motion = None
-            if limits is not None:
-                path_motion = (c_s, c_slo, s_c, s_lo, mb, limits.tangential, limits.feed_cap,
-                               f_c[inner][:mb] if want_f else None, feed_spline)
-            motion = (c_q, c_lo, q_cmd, q_cmd_lo, mb, lim, dt, B, path_motion)
-            parts["drive_s"][a // B: a // B + -(-mb // B)] = s_c[:mb][::B]
-            last = slice(max(0, mb - 3), mb)
-            carry = (np.vstack([c_q, q_cmd[last]])[-3:], np.vstack([c_lo, q_cmd_lo[last]])[-3:],
-                     np.concatenate([c_s, s_c[last]])[-3:], np.concatenate([c_slo, s_lo[last]])[-3:])
-        # A chunk's errors and ratios are measured here or, where ``--jobs`` lends idle workers
-        # to this segment, in one of them, while this process goes on with the next chunk's
-        # commands and loops (only they carry from chunk to chunk).
-        task = ((kin, path, extra, B if probe else 1, B, q_act, q_cmd, s_c), motion)
-        if sum(not f.done() for f in pending.values()) < 2 * n_workers:
-            pending[bins.start] = pool.submit(_chunk, *task)
-        else:
-            put(bins.start, *_chunk(*task))
-        for k0 in [k0 for k0, f in pending.items() if f.done()]:
-            put(k0, *pending.pop(k0).result())
-    for k0, f in pending.items():
-        put(k0, *f.result())
+    slots = shared_ref = None  # (SharedSlots, made at the first chunk handed to a worker)
+    try:
+        for a in range(0, n, chunk):
+            b = min(n, a + chunk)
+            pad_lo, pad_hi = (min(3, a), min(3, n - b)) if series else (0, 0)
+            s_c, s_lo, f_c = s_at(a - pad_lo, b + pad_hi)
+            q_ext, q_ext_lo = q_of_s(s_c, s_lo, split=True)
+            q_act = loops.step(q_ext, pad_lo, pad_hi)
+            inner = slice(pad_lo, s_c.size - pad_hi)
+            q_cmd, q_cmd_lo, s_c, s_lo = q_ext[inner], q_ext_lo[inner], s_c[inner], s_lo[inner]
+            if keep_samples:
+                kept_cmd.append(q_cmd)
+                kept_act.append(q_act)
+            bins = slice(a // B, a // B + -(-(b - a) // B))
+            parts["t"][bins] = t_at(a, b)
+            parts["s_cmd"][bins] = s_c[::B]
+            # the ratios of the motion's commands (the samples before m) continue from the last
+            # chunk's commands
+            mb = min(b, m) - a
+            motion = None
+            if mb > 0:
+                c_q, c_lo, c_s, c_slo = carry if carry is not None else (q_cmd[:0], q_cmd_lo[:0], s_c[:0], s_lo[:0])
+                path_motion = None
+                if limits is not None:
+                    path_motion = (c_s, c_slo, limits.tangential, limits.feed_cap,
+                                   f_c[inner][:mb] if want_f else None, feed_spline)
+                motion = (c_q, c_lo, mb, lim, dt, path_motion)
+                parts["drive_s"][a // B: a // B + -(-mb // B)] = s_c[:mb][::B]
+                last = slice(max(0, mb - 3), mb)
+                carry = (np.vstack([c_q, q_cmd[last]])[-3:], np.vstack([c_lo, q_cmd_lo[last]])[-3:],
+                         np.concatenate([c_s, s_c[last]])[-3:], np.concatenate([c_slo, s_lo[last]])[-3:])
+            # A chunk's errors and ratios are measured here or, where ``--jobs`` lends idle workers
+            # to this segment, in one of them, while this process goes on with the next chunk's
+            # commands and loops (only they carry from chunk to chunk). A worker gets the chunk's
+            # arrays through a shared slot where there is one free, else through its pipe.
+            arrays = (q_act, q_cmd, q_cmd_lo, s_c, s_lo)
+            small = ((kin, path, extra, B if probe else 1, B), motion)
+            if sum(not f.done() for f, _ in pending.values()) < 2 * n_workers:
+                if slots is None:
+                    slots = SharedSlots(2 * n_workers + 1, chunk * (3 * q_cmd.shape[1] + 2) * 8)
+                    shared_ref = slots.put_object((kin, path, extra))
+                slot = slots.put(arrays) if slots.ready and shared_ref is not None else None
+                if slot is not None:
+                    pending[bins.start] = (pool.submit(_chunk_shared, slot[1], shared_ref, small[0][3:], motion),
+                                           slot[0])
+                else:
+                    pending[bins.start] = (pool.submit(_chunk_of, arrays, small), None)
+            else:
+                put(bins.start, *_chunk_of(arrays, small))
+            for k0 in [k0 for k0, (f, _) in pending.items() if f.done()]:
+                f, k = pending.pop(k0)
+                put(k0, *f.result())
+                if k is not None:
+                    slots.release(k)
+        for k0, (f, _) in pending.items():
+            put(k0, *f.result())
+    finally:
+        if slots is not None:
+            slots.close()
     return Simulation(parts["t"], parts["s_cmd"], parts["s_ref"], parts["pos"], parts["ori"], parts["over"], drive_axis,
                       np.vstack(kept_cmd) if keep_samples else None,
                       np.vstack(kept_act) if keep_samples else None,

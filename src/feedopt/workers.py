@@ -156,3 +156,126 @@ def share(fn, n_tasks: int, args) -> list:
     if failed:
         raise failed[0]
     return out
+
+
+#: where :class:`SharedSlots` keep their files: a memory file system (Linux)
+SHARED_DIR = "/dev/shm"
+
+
+class SharedSlots:
+    """Files in a memory file system that hand a lent worker a task's large arrays by memory
+    instead of through its pipe: a pipe moves a simulation chunk's 9 MB at a few hundred MB/s
+    while both processes compute, and the worker waits for it (tens of ms a chunk). ``n``
+    slots of ``nbytes`` each, reserved up front (posix_fallocate: a full file system fails
+    here, not with a bus error later); none where there is no such file system or no room
+    (:attr:`ready` False: the pipe then). A slot is written by this process, read by one task,
+    and taken again once that task's result is back; the files go when the slots close."""
+
+    def __init__(self, n: int, nbytes: int):
+        import os
+        import tempfile
+
+        import numpy as np
+
+        self.paths, self.maps, self.free = [], [], []
+        self.nbytes = int(nbytes)
+        try:
+            st = os.statvfs(SHARED_DIR)
+            if st.f_bavail * st.f_frsize < 4 * n * self.nbytes:
+                return
+            for _ in range(n):
+                fd, path = tempfile.mkstemp(prefix="feedopt-", dir=SHARED_DIR)
+                self.paths.append(path)
+                try:
+                    os.posix_fallocate(fd, 0, self.nbytes)
+                finally:
+                    os.close(fd)
+                self.maps.append(np.memmap(path, dtype=np.uint8, mode="r+", shape=(self.nbytes,)))
+                self.free.append(len(self.maps) - 1)
+        except (OSError, ValueError, AttributeError):
+            self.close()
+
+    @property
+    def ready(self) -> bool:
+        return bool(self.maps)
+
+    def put(self, arrays: tuple):
+        """Copy the arrays into a free slot: (slot, descriptor for :func:`shared_arrays`), or
+        None when every slot is taken or they do not fit."""
+        import numpy as np
+
+        sizes = [a.nbytes for a in arrays]
+        if not self.free or sum(sizes) > self.nbytes:
+            return None
+        k = self.free.pop()
+        layout, off = [], 0
+        for a in arrays:
+            view = np.ndarray(a.shape, dtype=a.dtype, buffer=self.maps[k], offset=off)
+            np.copyto(view, a)
+            layout.append((off, a.shape, a.dtype.str))
+            off += a.nbytes
+        return k, (self.paths[k], tuple(layout))
+
+    def release(self, k: int) -> None:
+        self.free.append(k)
+
+    def put_object(self, obj):
+        """``obj`` pickled into a file of its own, once, for every task that needs it (a
+        segment's path: a pickle of 17 MB at 60k CL points, 29 ms to make for every chunk):
+        a descriptor for :func:`shared_object`, or None."""
+        import os
+        import pickle
+        import tempfile
+        import uuid
+
+        if not self.maps:
+            return None
+        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            fd, path = tempfile.mkstemp(prefix="feedopt-", dir=SHARED_DIR)
+        except OSError:
+            return None
+        self.paths.append(path)
+        try:
+            os.posix_fallocate(fd, 0, len(data))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+        except OSError:
+            return None
+        # (a token of its own: a later file may get the same name once this one is gone)
+        return path, len(data), uuid.uuid4().hex
+
+    def close(self) -> None:
+        import os
+
+        self.maps, self.free = [], []
+        for path in self.paths:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        self.paths = []
+
+
+#: the object :func:`shared_object` read last (a worker's tasks of one segment share it)
+_SHARED_OBJECT: tuple = (None, None)
+
+
+def shared_object(desc):
+    """The object :meth:`SharedSlots.put_object` wrote, read once per worker and kept."""
+    global _SHARED_OBJECT
+    import pickle
+
+    if _SHARED_OBJECT[0] != desc:
+        with open(desc[0], "rb") as fh:
+            _SHARED_OBJECT = (desc, pickle.loads(fh.read()))
+    return _SHARED_OBJECT[1]
+
+
+def shared_arrays(desc) -> tuple:
+    """The arrays :meth:`SharedSlots.put` wrote, as read-only views of its file (in a worker)."""
+    import numpy as np
+
+    path, layout = desc
+    mm = np.memmap(path, dtype=np.uint8, mode="r")
+    return tuple(np.ndarray(shape, dtype=np.dtype(dt), buffer=mm, offset=off) for off, shape, dt in layout)
