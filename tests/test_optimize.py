@@ -427,19 +427,25 @@ def test_contour_feed_cap_against_every_rung_run_in_full():
     assert not np.any(held[above[limited], np.flatnonzero(limited)])
 
 
-def test_between_grid_check_again_only_where_the_feed_changed(monkeypatch):
-    # after peaks join the grid and the feed changes around them, the check looks again only
-    # at that stretch and the loops' memory after it: there it finds what a check of the
-    # whole segment finds, and after it the whole check differs by the memory's remainder
-    import feedopt.refine as O
-    from feedopt.optimize import setup
+def _hemisphere_problem():
+    """The hemisphere's optimised problem (its whole geometry) and feed."""
     from feedopt.pipeline import RunOptions, compute
 
     res = compute(ROOT / "samples" / "ac5_hemisphere_head.csv", ROOT / "configs" / "demo-5axis-ac-head.yaml",
                   RunOptions(verify=False))
     prob = res.schedules[0].problem
     prob.expand()
-    coef = res.schedules[0].feed.coef.copy()
+    return prob, res.schedules[0].feed.coef.copy()
+
+
+def test_between_grid_check_again_only_where_the_feed_changed(monkeypatch):
+    # after peaks join the grid and the feed changes around them, the check looks again only
+    # at that stretch and the loops' memory after it: there it finds what a check of the
+    # whole segment finds, and after it the whole check differs by the memory's remainder
+    import feedopt.refine as O
+    from feedopt.optimize import setup
+
+    prob, coef = _hemisphere_problem()
     monkeypatch.setattr(O, "BETWEEN_PIECE", 37)
     _, last = O.between_grid_peaks(prob, coef)
     j = coef.size // 5
@@ -494,13 +500,8 @@ def test_worst_since_evaluates_again_only_around_a_change(monkeypatch):
     # before each changed stretch to six loop memories after it, is the whole evaluation's
     # (e^-30 of a change is left past that); and the whole one is every ratio's largest
     import feedopt.optimize as O
-    from feedopt.pipeline import RunOptions, compute
 
-    res = compute(ROOT / "samples" / "ac5_hemisphere_head.csv", ROOT / "configs" / "demo-5axis-ac-head.yaml",
-                  RunOptions(verify=False))
-    prob = res.schedules[0].problem
-    prob.expand()
-    coef = res.schedules[0].feed.coef.copy()
+    prob, coef = _hemisphere_problem()
     # (small pieces and entries: the hemisphere's grid holds many of each)
     monkeypatch.setattr(O, "STATE_CHUNK", 97)
     monkeypatch.setattr(O, "ENTRY_EVERY", 16)
