@@ -17,7 +17,7 @@ from feedopt.cli import main
 from feedopt.errors import InputError
 from feedopt.machine import load_machine, parse_machine
 from feedopt.response import Response, modal_system
-from feedopt.simulate import axis_response
+from feedopt.loops import axis_response
 
 ROOT = Path(__file__).resolve().parents[1]
 # the thesis X axis (MODEL.md section 3)

@@ -15,7 +15,8 @@ from feedopt.path import fit_path
 from feedopt.pipeline import RunOptions, compute
 from feedopt.verify import guarantee
 from feedopt.closest import closest_points
-from feedopt.simulate import axis_response, simulate_segment
+from feedopt.loops import axis_response
+from feedopt.simulate import simulate_segment
 
 ROOT = Path(__file__).resolve().parents[1]
 XY = ROOT / "configs" / "thesis-2axis.yaml"
@@ -298,7 +299,7 @@ def test_loops_match_a_state_space_zoh_simulation(case):
 
     from scipy import signal
 
-    from feedopt.simulate import _Loops, zoh_modes
+    from feedopt.loops import _Loops, zoh_modes
 
     m = load_machine(AC)
     ax = m.axes[0]

@@ -362,7 +362,7 @@ def _rotary_samples(machine, sched: RotarySchedule, tail_s: float | None = None)
     """Every servo sample of the simulated move: t, θ, tip error, orientation error, its
     overshoot past the final axis, commanded and actual axes."""
     from .closest import closest_orientation
-    from .simulate import axis_response, settling_time_s
+    from .loops import axis_response, settling_time_s
 
     dt = machine.servo_period_s
     law = sched.law
