@@ -25,8 +25,6 @@ SHORT_CHORD = 3.0
 #: own response, but sampled on the optimizer's grid (a ratio may peak REFINE_TOL above it
 #: between grid points) and continuous where the servo holds each command for a period
 RESPONSE_MARGIN = 0.005
-#: grid points whose ratios (with their partials) are evaluated at once along a whole segment
-POINT_CHUNK = 32768
 #: every how many grid points :meth:`Problem.worst_since` keeps the response model's state, and
 #: how many loop memories after a change of the feed it evaluates the ratios again
 ENTRY_EVERY, SINCE_MEMORIES = 256, 6.0
@@ -176,37 +174,21 @@ class Problem:
         return evaluate(self.constraints, self.geom, np.maximum(h, 0.0), h1, h2)
 
     def ratio_values(self, coef) -> dict:
-        """Every ratio's |value| on the grid, name -> (n,), evaluated POINT_CHUNK grid points at
+        """Every ratio's |value| on the grid, name -> (n,), evaluated STATE_CHUNK grid points at
         a time (the partials of every ratio of a long segment's grid at once would take
         gigabytes); the response model runs along the whole segment once."""
-        h, h1, h2 = self.jet(coef)
-        h = np.maximum(h, 0.0)
-        n = h.size
-        nl = self.nonlocal_constraints
-        local = [c for c in self.constraints if not getattr(c, "nonlocal_", False)]
-        if nl:
-            e, x_last = nl[0].segment_errors(self.geom, h, h1, h2)
-            tail = nl[0].response.tail(x_last, self.geom.q[-1] - self.geom.q[0])
         out: dict = {}
-        for a in range(0, n, POINT_CHUNK):
-            idx = np.arange(a, min(n, a + POINT_CHUNK))
-            g = self.geom.rows(a, idx[-1])
-            kin = kinematic(g, h[idx], h1[idx], h2[idx])
-            rs = [c.ratios(g, kin) for c in local]
-            if nl:
-                last = idx[-1] == n - 1
-                rs += [c.map_errors(g, e[idx], tail=tail if last else None) for c in nl]
+        for g, _, rs, _ in self._pieces(coef, 0, self.geom.s.size - 1, None):
+            skip = 0 if g == 0 else 1  # (a piece's first row is the last one's last)
             for r in rs:
                 for m, name in enumerate(r.names):
-                    out.setdefault(name, []).append(np.abs(r.value[:, m]))
+                    out.setdefault(name, []).append(np.abs(r.value[skip:, m]))
         return {k: np.concatenate(v) for k, v in out.items()}
 
     def pointwise_worst(self, coef) -> np.ndarray:
         """The largest |ratio| at every grid point."""
-        if self.grid_size is None:
-            # (each constraint's largest as it comes: a quarter faster than every ratio kept)
-            return self._worst_rows(coef, 0, self.geom.s.size - 1, None)[0]
-        return np.max(np.column_stack(list(self.ratio_values(coef).values())), axis=1)
+        # (each constraint's largest as it comes: a quarter faster than every ratio kept)
+        return self._worst_rows(coef, 0, self.geom.s.size - 1, None)[0]
 
     def worst_since(self, coef, seen: tuple | None = None) -> tuple:
         """:meth:`pointwise_worst` as ``seen = (coef, worst, states)``, the states of the
@@ -249,34 +231,45 @@ class Problem:
 
     def _worst_rows(self, coef, a: int, b: int, x0) -> tuple[np.ndarray, dict]:
         """The largest |ratio| at grid points a..b, the response model run from the state x0
-        at a (rest at the segment's start), STATE_CHUNK points at a time; and its states at
-        the ENTRY_EVERY-th grid points among them."""
+        at a (rest at the segment's start); and its states at the ENTRY_EVERY-th grid points
+        among them."""
+        worst = np.empty(b - a + 1)
+        states: dict = {}
+        for g, e, rs, x in self._pieces(coef, a, b, x0):
+            worst[g - a:e - a + 1] = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+            if x is not None:
+                for k in range(-(-g // ENTRY_EVERY) * ENTRY_EVERY, e + 1, ENTRY_EVERY):
+                    states[k] = x[k - g].copy()
+        return worst, states
+
+    def _pieces(self, coef, a: int, b: int, x0):
+        """Every constraint's ratios at grid points a..b, STATE_CHUNK points a piece: yields
+        (g, e, ratios, modal states or None) for grid points g..e, the response model run from
+        the state x0 at a (rest at the segment's start). A piece's first row is the last
+        piece's last (the state carries over there)."""
         n = self.geom.s.size
         nl = self.nonlocal_constraints
         local = [c for c in self.constraints if not getattr(c, "nonlocal_", False)]
-        worst = np.empty(b - a + 1)
-        states: dict = {}
         g = a
         while True:
-            e = min(b, g + STATE_CHUNK) if b > g else b
+            e = min(b, g + STATE_CHUNK)
             idx = np.arange(g, e + 1)
             h, h1, h2 = self._rows_jet(coef, idx)
             h = np.maximum(h, 0.0)
             geom = self.geom.rows(g, e)
             kin = kinematic(geom, h, h1, h2)
             rs = [c.ratios(geom, kin) for c in local]
+            x = None
             if nl:
                 resp = nl[0].response
                 x, _ = resp.states(geom.s, h, h1, kin, x0, g == 0, e == n - 1)
                 err = resp.errors(x, kin, geom.q, self.geom.q[0])
                 tail = resp.tail(x[-1], self.geom.q[-1] - self.geom.q[0]) if e == n - 1 else None
                 rs += [c.map_errors(geom, err, tail=tail) for c in nl]
-                for k in range(-(-g // ENTRY_EVERY) * ENTRY_EVERY, e + 1, ENTRY_EVERY):
-                    states[k] = x[k - g].copy()
                 x0 = x[-1]
-            worst[g - a:e - a + 1] = np.max(np.column_stack([np.abs(r.value).max(axis=1) for r in rs]), axis=1)
+            yield g, e, rs, x
             if e >= b:
-                return worst, states
+                return
             g = e
 
     def max_ratio(self, coef) -> float:

@@ -50,10 +50,11 @@ def _schedule_one(sg, machine: Machine, prog: np.ndarray, lines: np.ndarray, opt
     if simulate:
         from .verify import simulate_schedule
 
-        if blocks_here and sc.feed is not None and lent() is not None:
+        helpers = lent()
+        if blocks_here and sc.feed is not None and helpers is not None:
             # the blocks follow from the feed alone: a lent worker plans them while this process
             # simulates (the simulation's chunks go to it as well, and wait in turn)
-            ahead = lent()[0].submit(_plan_ahead, sc.segment, sc.feed, sc.period_s, machine, lines, bopts)
+            ahead = helpers[0].submit(_plan_ahead, sc.segment, sc.feed, sc.period_s, machine, lines, bopts)
         sim = simulate_schedule(machine, sc)
         if hasattr(sc, "release_law"):
             sc.release_law()  # (not worth its bytes through a pipe, nor its memory until asked for)

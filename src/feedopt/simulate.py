@@ -322,7 +322,7 @@ def _motion_ratios(q_before: np.ndarray, lo_before: np.ndarray, q_chunk: np.ndar
     (q_chunk, lo_chunk) after the last ones of the chunk before (q_before, lo_before). Returns,
     per kind, the largest ratio of each axis (k,) and per bin of B samples the largest of any
     axis, then per bin the largest of all kinds; with ``path_motion`` = (s_before, s_lo_before,
-    s, s_lo, mb, tangential limits, feed cap, f, feed), also per bin the largest of those and
+    s, s_lo, tangential limits, feed cap, f, feed), also per bin the largest of those and
     of the tangential and programmed-feed ratios, else None. A plain function of picklable
     arguments: a worker's task, or this process's."""
     off = q_before.shape[0]
@@ -348,7 +348,7 @@ def _motion_ratios(q_before: np.ndarray, lo_before: np.ndarray, q_chunk: np.ndar
     drive = pool_max(worst, B)
     if path_motion is None:
         return axis_max, axis_bins, drive, None
-    s_before, s_lo_before, s, s_lo, _, lim_t, cap, f, feed = path_motion
+    s_before, s_lo_before, s, s_lo, lim_t, cap, f, feed = path_motion
     off_s = s_before.size
     s, s_lo = np.concatenate([s_before, s[:mb]]), np.concatenate([s_lo_before, s_lo[:mb]])
     largest = drive.copy()
@@ -384,7 +384,7 @@ def _chunk_of(arrays: tuple, small: tuple) -> tuple:
         return measured, None
     c_q, c_lo, mb, lim, dt, pm = motion
     if pm is not None:
-        pm = (pm[0], pm[1], s_c, s_lo, mb, *pm[2:])
+        pm = (pm[0], pm[1], s_c, s_lo, *pm[2:])
     return measured, _motion_ratios(c_q, c_lo, q_cmd, q_lo, mb, lim, dt, B, pm)
 
 
