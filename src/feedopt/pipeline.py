@@ -4,6 +4,7 @@ Each stage lives in its own module; this one only wires them together in pipelin
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import time
@@ -17,7 +18,7 @@ from .progress import note
 from .errors import InputError
 from .io import read_toolpath
 from .blocks import BlockOptions, SegmentBlocks
-from .io.nc import Event, NcOptions, apt_statement
+from .io.nc import Event, FeedRun, NcOptions, apt_statement
 from .io.reports import write_outputs
 from .scheduling import schedule_all, segment_blocks
 from .workers import resolve_jobs, start_workers, stop_workers
@@ -401,6 +402,15 @@ def build_events(tp: Toolpath, machine: Machine, q_all: np.ndarray, segs: list[S
             return v
         return dict(zip(kin.axis_names, q))
 
+    def table(bl: SegmentBlocks) -> tuple[tuple[str, ...], np.ndarray]:
+        """The blocks' axis words: the names and values ``values`` gives each block."""
+        if tcp_out:
+            rot = tuple(kin.rotary_names[:max(bl.q_end.shape[1] - 3, 0)])
+            return ("X", "Y", "Z") + rot, np.column_stack([bl.P_end, bl.q_end[:, 3:3 + len(rot)]])
+        names = tuple(kin.axis_names[:bl.q_end.shape[1]])
+        return names, bl.q_end[:, :len(names)]
+
+    held = sorted(stmts_at)
     events: list[Event] = []
     clamped = 0
     i = 0
@@ -411,27 +421,32 @@ def build_events(tp: Toolpath, machine: Machine, q_all: np.ndarray, segs: list[S
         k = seg_start.get(i)
         while k is not None:
             sg, bl = segs[k], blocks[k]
-            chord = 0
-            for b in range(bl.s_edges.size - 1):
-                if bl.owner[b] != chord:
-                    # statements standing before a CL point come before the first block of
-                    # the chord that ends there (all of them, where merging skipped points)
-                    new = int(bl.owner[b])
-                    for j in range(chord + 1, new + 1):
-                        events += _statement_events(tp, stmts_at.get(sg.points.start + j, ()))
-                    chord = new
-                dt = float(bl.t_edges[b + 1] - bl.t_edges[b])
-                length = float(bl.s_edges[b + 1] - bl.s_edges[b])
-                # an orientation-only move has no tooltip feed: inverse time in any feed mode
-                rot = bool(getattr(sg, "rotary", False))
-                if inverse_time or rot:
-                    F = 60.0 / max(dt, 1e-12)
-                    if F > opts.max_inverse_time:
-                        F, clamped = opts.max_inverse_time, clamped + 1
-                else:
-                    F = length * 60.0 / max(dt, 1e-12)
-                events.append(Event("feed", values=values(bl.P_end[b], bl.q_end[b]), feed=F,
-                                    inverse_time=True if rot else None))
+            # an orientation-only move has no tooltip feed: inverse time in any feed mode
+            rot = bool(getattr(sg, "rotary", False))
+            dt = np.maximum(np.diff(bl.t_edges), 1e-12)
+            if inverse_time or rot:
+                F = 60.0 / dt
+                over = F > opts.max_inverse_time
+                clamped += int(over.sum())
+                F[over] = opts.max_inverse_time
+            else:
+                F = np.diff(bl.s_edges) * 60.0 / dt
+            names, vals = table(bl)
+
+            def feeds(a: int, b: int) -> Event:
+                return Event("feeds", run=FeedRun(names, vals[a:b], F[a:b], True if rot else None))
+
+            # statements standing before a CL point come before the first block of the chord
+            # that ends there (all of them, where merging skipped points); owner is sorted
+            start, cur = sg.points.start, 0
+            top = start + int(bl.owner[-1]) if bl.owner.size else start
+            for idx in held[bisect.bisect_right(held, start):bisect.bisect_right(held, top)]:
+                b = int(np.searchsorted(bl.owner, idx - start, side="left"))
+                if b > cur:
+                    events.append(feeds(cur, b))
+                    cur = b
+                events += _statement_events(tp, stmts_at[idx])
+            events.append(feeds(cur, F.size))
             i = sg.points.stop - 1
             k = seg_start.get(i)
         i += 1

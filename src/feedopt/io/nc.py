@@ -43,6 +43,21 @@ class Event:
     #: a feed block's own feed mode: True writes it in G93 whatever the program's mode (an
     #: orientation-only move has no tooltip feed); None follows the program's
     inverse_time: bool | None = None
+    #: kind "feeds": a run of feed blocks (:class:`FeedRun`) in place of ``values`` and ``feed``
+    run: "FeedRun | None" = None
+
+
+@dataclass(frozen=True)
+class FeedRun:
+    """Consecutive feed blocks as arrays, a row per block: written exactly as the same blocks
+    given one "feed" :class:`Event` each, without making a Python object per block."""
+
+    names: tuple[str, ...]
+    #: (blocks, len(names)) axis values in mm or rad
+    values: np.ndarray
+    #: (blocks,) F as for :attr:`Event.feed`
+    feed: np.ndarray
+    inverse_time: bool | None = None
 
 
 _APT_MAP = (
@@ -126,6 +141,44 @@ def _fmt(v: float, prec: int) -> str:
     return s
 
 
+def _fmt_column(values: np.ndarray, prec: int) -> list[str]:
+    """:func:`_fmt` of every value ("%.nf" is the same conversion as an f-string's)."""
+    pat = f"%.{prec}f"
+    out = [pat % v for v in values.tolist()]
+    zero = pat % 0.0
+    neg = "-" + zero
+    if np.any(np.signbit(values) & (values > -1.0)):
+        out = [zero if w == neg else w for w in out]
+    return out
+
+
+def _run_lines(run: FeedRun, last: dict, scale: dict, lin: float, inv: bool, prefix: list[str],
+               opts: NcOptions) -> list[str]:
+    """The NC lines of a :class:`FeedRun`, modal against ``last`` (updated), the first one
+    after ``prefix``; the same words as one "feed" event per block."""
+    n = run.feed.size
+    cols, changed = [], []
+    for c, name in enumerate(run.names):
+        w = np.array(_fmt_column(run.values[:, c] * scale.get(name, lin), opts.axis_precision), dtype=object)
+        m = np.empty(n, dtype=bool)
+        m[0] = last.get(name) != w[0]
+        m[1:] = w[1:] != w[:-1]
+        last[name] = w[-1]
+        cols.append(name + w)
+        changed.append(m)
+    changed = np.array(changed)
+    # a block whose axis words all round to the previous ones still takes time: its first word
+    changed[0] |= ~changed.any(axis=0)
+    for col, m in zip(cols, changed):
+        col[~m] = ""
+    feed = run.feed if inv else run.feed * lin
+    fw = ["F" + w for w in _fmt_column(feed, opts.feed_precision)]
+    lines = [" ".join(filter(None, t)) for t in zip(*(col.tolist() for col in cols), fw)]
+    if prefix:
+        lines[0] = " ".join(prefix) + " " + lines[0]
+    return lines
+
+
 def format_program(events: list[Event], header_lines: list[str], opts: NcOptions,
                    rotary: tuple[str, ...], inverse_time: bool, inch: bool = False,
                    tape_marks: tuple[str | None, str | None] = (None, None)) -> str:
@@ -155,6 +208,8 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
     feed_mode = "G94"
     restate = False
     for ev in events:
+        if ev.kind == "feeds" and ev.run.feed.size == 0:
+            continue
         if ev.kind == "statement":
             if feed_mode == "G93":
                 lines.append("G94")
@@ -175,6 +230,19 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
         if restate:
             lines.append(f"{units_word} G90")
             restate = False
+        if ev.kind == "feeds":
+            run = ev.run
+            inv = inverse_time if run.inverse_time is None else run.inverse_time
+            want = "G93" if inv else "G94"
+            prefix = []
+            if feed_mode != want:
+                prefix.append(want)
+                feed_mode = want
+            if mode != "G1":
+                prefix.append("G1")
+                mode = "G1"
+            lines += _run_lines(run, last, scale, lin, inv, prefix, opts)
+            continue
         words = []
         for name, val in ev.values.items():
             w = _fmt(val * scale.get(name, lin), opts.axis_precision)

@@ -32,6 +32,10 @@ def blocks_csv(res) -> str:
     return "".join(blocks_csv_parts(res))
 
 
+#: a row of BLOCK_COLUMNS ("%.9g" % x is the conversion f"{x:.9g}" makes)
+_BLOCK_ROW = "%d,%d,%.9g,%.9g,%.9g,%.9g,%.6g,%.6g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%d,%s,%s"
+
+
 def blocks_csv_parts(res, rows: int = 4096):
     """:func:`blocks_csv` as pieces of ``rows`` rows (a long program's table is tens of
     megabytes of text; written piece by piece it never is in memory whole)."""
@@ -39,24 +43,21 @@ def blocks_csv_parts(res, rows: int = 4096):
     n = 0
     s_off = 0.0
     for k, (bl, rep) in enumerate(zip(res.blocks, res.reports)):
+        s0, s1 = bl.s_edges[:-1] + s_off, bl.s_edges[1:] + s_off
+        nb = s0.size
         # Python floats format alike and far faster than numpy scalars
-        s0, s1 = (bl.s_edges[:-1] + s_off).tolist(), (bl.s_edges[1:] + s_off).tolist()
-        dt = np.diff(bl.t_edges).tolist()
-        lines = np.asarray(bl.lines).astype(int).tolist()
-        rep = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in rep.items()}
-        for b in range(len(s0)):
-            n += 1
-            out.append(",".join([
-                str(n), str(lines[b]), f"{s0[b]:.9g}", f"{s1[b]:.9g}", f"{s1[b] - s0[b]:.9g}",
-                f"{dt[b]:.9g}", f"{rep['feed_start'][b]:.6g}", f"{rep['feed_min'][b]:.6g}",
-                f"{rep['feed_max'][b]:.6g}", f"{rep['feed_end'][b]:.6g}",
-                f"{rep['contour_position_um'][b]:.4g}", f"{rep['contour_orientation_mrad'][b]:.4g}",
-                f"{rep['axis_velocity_ratio'][b]:.4g}", f"{rep['axis_acceleration_ratio'][b]:.4g}",
-                f"{rep['axis_jerk_ratio'][b]:.4g}", str(rep["binding"][b]), str(k + 1),
-                _opt(rep["sim_contour_position_um"][b]), _opt(rep["sim_contour_orientation_mrad"][b])]))
-            if len(out) >= rows:
-                yield "\n".join(out) + "\n"
-                out = []
+        cols = [range(n + 1, n + nb + 1), np.asarray(bl.lines).astype(int).tolist(), s0.tolist(), s1.tolist(),
+                (s1 - s0).tolist(), np.diff(bl.t_edges).tolist()]
+        cols += [np.asarray(rep[c]).tolist() for c in (
+            "feed_start", "feed_min", "feed_max", "feed_end", "contour_position_um", "contour_orientation_mrad",
+            "axis_velocity_ratio", "axis_acceleration_ratio", "axis_jerk_ratio", "binding")]
+        cols += [[k + 1] * nb] + [[_opt(v) for v in np.asarray(rep[c]).tolist()]
+                                  for c in ("sim_contour_position_um", "sim_contour_orientation_mrad")]
+        n += nb
+        out += [_BLOCK_ROW % row for row in zip(*cols)]
+        while len(out) >= rows:
+            yield "\n".join(out[:rows]) + "\n"
+            del out[:rows]
         s_off += float(bl.s_edges[-1])
     if out:
         yield "\n".join(out) + "\n"
