@@ -365,16 +365,20 @@ class ResponseContour(ContourError):
         w = np.einsum("ni,nik->nk", grad, J)
         return (dE @ w[:, :, None])[..., 0]
 
-    def segment_errors(self, geom: GridGeometry, h, h1, h2, kin=None):
+    def segment_errors(self, geom: GridGeometry, h, h1, h2, kin=None, at_start: bool = True,
+                       at_end: bool = True, q_start: np.ndarray | None = None):
         """Axis errors (n, k) along the whole segment from rest, and the last modal state.
 
         The grid runs in pieces of STATE_CHUNK points, each from the last one's final state:
-        the modal arrays of a long segment's grid at once would take gigabytes."""
+        the modal arrays of a long segment's grid at once would take gigabytes. A stretch of
+        a segment's grid (halves.py) says whether it starts or ends the segment and gives the
+        axes at the segment's start (its static terms count from them)."""
         n = geom.s.size
+        q0 = geom.q[0] if q_start is None else q_start
         if n <= STATE_CHUNK + 1:
             kin = kinematic(geom, h, h1, h2) if kin is None else kin
-            x, _ = self.response.states(geom.s, h, h1, kin)
-            return self.response.errors(x, kin, geom.q, geom.q[0]), x[-1]
+            x, _ = self.response.states(geom.s, h, h1, kin, None, at_start, at_end)
+            return self.response.errors(x, kin, geom.q, q0), x[-1]
         e = np.empty((n, geom.q.shape[1]))
         x0, a = None, 0
         while a < n - 1:
@@ -382,8 +386,8 @@ class ResponseContour(ContourError):
             idx = np.arange(a, b + 1)
             g = geom.rows(a, b)
             kp = kinematic(g, h[idx], h1[idx], h2[idx])
-            x, _ = self.response.states(g.s, h[idx], h1[idx], kp, x0, a == 0, b == n - 1)
-            e[idx] = self.response.errors(x, kp, g.q, geom.q[0])
+            x, _ = self.response.states(g.s, h[idx], h1[idx], kp, x0, at_start and a == 0, at_end and b == n - 1)
+            e[idx] = self.response.errors(x, kp, g.q, q0)
             x0, a = x[-1], b
         return e, x0
 
@@ -395,7 +399,7 @@ class ResponseContour(ContourError):
         e, _ = self.segment_errors(geom, h, z, z)
         return self.normal(geom, e)[0]
 
-    def feed_cap(self, geom: GridGeometry, cap: np.ndarray, limit: float, also=()) -> np.ndarray:
+    def feed_cap(self, geom: GridGeometry, cap: np.ndarray, limit: float, also=(), rung=None) -> np.ndarray:
         r"""Largest feed <= cap (n,) at every grid point whose error stays within ``limit``
         when the whole segment runs at that feed.
 
@@ -408,6 +412,9 @@ class ResponseContour(ContourError):
         :math:`\log \varepsilon` against :math:`\log f` to the limit.
         ``also``: (constraint, limit) pairs of the other contour errors of the same loops
         (orientation beside position): each rung's run gives theirs too, and the cap holds them.
+        ``rung``: given the constraints, a function of the feed giving their errors along the
+        grid at it, or None (halves.halved.rung); by default, and for None, the grid is run
+        here as a whole.
         """
         cap = np.asarray(cap, dtype=float)
         top = float(np.max(cap)) if cap.size else 0.0
@@ -417,11 +424,16 @@ class ResponseContour(ContourError):
         pairs = [(self, limit)] + list(also)
         eps = [[] for _ in pairs]
         z = np.zeros_like(cap)
+
+        def along(f):
+            e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
+            return [c.normal(geom, e)[0] for c, _ in pairs]
+
+        run = (rung([c for c, _ in pairs]) if rung is not None else None) or along
         in_a_row = 0  # rungs in a row at which every point holds
         for f in ladder:
-            e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
-            for k, (c, _) in enumerate(pairs):
-                eps[k].append(c.normal(geom, e)[0])
+            for k, ek in enumerate(run(f)):
+                eps[k].append(ek)
             holds = all(bool(np.all(ek[-1] <= lim)) for ek, (_, lim) in zip(eps, pairs))
             in_a_row = in_a_row + 1 if holds else 0
             if in_a_row == 2:

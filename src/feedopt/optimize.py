@@ -247,7 +247,10 @@ class Problem:
         (g, e, ratios, modal states or None) for grid points g..e, the response model run from
         the state x0 at a (rest at the segment's start). A piece's first row is the last
         piece's last (the state carries over there)."""
-        n = self.geom.s.size
+        # (a part's ends are the segment's only where they meet them, its static terms count
+        # from the segment's first axes)
+        off, n = self.grid_offset, self.n_grid
+        q0 = self.first_q
         nl = self.nonlocal_constraints
         local = [c for c in self.constraints if not getattr(c, "nonlocal_", False)]
         g = a
@@ -262,9 +265,10 @@ class Problem:
             x = None
             if nl:
                 resp = nl[0].response
-                x, _ = resp.states(geom.s, h, h1, kin, x0, g == 0, e == n - 1)
-                err = resp.errors(x, kin, geom.q, self.geom.q[0])
-                tail = resp.tail(x[-1], self.geom.q[-1] - self.geom.q[0]) if e == n - 1 else None
+                end = off + e == n - 1
+                x, _ = resp.states(geom.s, h, h1, kin, x0, off + g == 0, end)
+                err = resp.errors(x, kin, geom.q, q0)
+                tail = resp.tail(x[-1], self.geom.q[-1] - q0) if end else None
                 rs += [c.map_errors(geom, err, tail=tail) for c in nl]
                 x0 = x[-1]
             yield g, e, rs, x

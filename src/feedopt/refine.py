@@ -13,6 +13,7 @@ import numpy as np
 from .errors import FeedoptError
 from .feed import FEED_DEGREE, FeedSpline, basis_matrices
 from .geometry import grid_geometry
+from .halves import halved
 from .knots import split_by_time
 from .machine import Machine
 from .optimize import _GL_X, Problem, _support_min, rebuilt, setup
@@ -396,11 +397,12 @@ def optimize_segment(path: PathSpline, machine: Machine, feed_cap_mm_s=np.inf,
                      programmed_feed: bool = True, max_iter: int = 40) -> tuple[FeedSpline, Problem]:
     """Time-optimal feed (within the SLP tolerance) for one segment, feasible on the grid."""
     prob = setup(path, machine, feed_cap_mm_s, spacing_mm, c_start, programmed_feed)
-    coef0 = initial_feed(prob)
-    if not np.any(coef0 > 0):
-        raise FeedoptError("no feasible feed: some limit cannot be met even at a crawl")
-    prob.stats["start_time_s"] = prob.time(coef0)[0]
-    coef0 = lift(prob, coef0)
+    with halved(prob) as worst:
+        coef0 = initial_feed(prob, worst=worst)
+        if not np.any(coef0 > 0):
+            raise FeedoptError("no feasible feed: some limit cannot be met even at a crawl")
+        prob.stats["start_time_s"] = prob.time(coef0)[0]
+        coef0 = lift(prob, coef0, worst=worst)
     prob.stats["initial_time_s"] = prob.time(coef0)[0]
     t0 = time.perf_counter()
     # One sweep: the windows overlap by a third, and a second sweep gained at most 1.2e-4 of

@@ -15,12 +15,13 @@ from .optimize import GRID_PER_SPAN, Problem, _support_min
 LIFT_TARGET, LIFT_ROUNDS, LIFT_MAX_STEP = 0.85, 8, 2.0
 
 
-def velocity_cap(prob: Problem, share: float = 0.5) -> np.ndarray:
+def velocity_cap(prob: Problem, share: float = 0.5, rung=None) -> np.ndarray:
     """Pointwise feed limit [mm/s] from every constraint taken quasi-statically.
 
     Velocity limits in full; acceleration and jerk limits with only ``share`` of their
     budget spent on the path-curvature terms (q'' f^2, q''' f^3), the rest left for changing
-    the feed; the predicted contour error at constant feed.
+    the feed; the predicted contour error at constant feed (``rung``: as for
+    :func:`contour_feed_cap`).
     """
     g, m = prob.geom, prob.machine
     cap = np.full(g.s.shape, m.tangential.vmax)
@@ -29,13 +30,15 @@ def velocity_cap(prob: Problem, share: float = 0.5) -> np.ndarray:
         for arr, lim, p in ((g.q1, m.limit_array("vmax"), 1), (g.q2, share * m.limit_array("amax"), 2),
                             (g.q3, share * m.limit_array("jmax"), 3)):
             cap = np.minimum(cap, np.min((lim / np.abs(arr)) ** (1 / p), axis=1))
-    cap = np.minimum(cap, contour_feed_cap(prob, cap, share))
+    cap = np.minimum(cap, contour_feed_cap(prob, cap, share, rung=rung))
     return np.maximum(cap, 0.0)
 
 
-def contour_feed_cap(prob: Problem, cap: np.ndarray, share: float = 1.0, iterations: int = 50) -> np.ndarray:
+def contour_feed_cap(prob: Problem, cap: np.ndarray, share: float = 1.0, iterations: int = 50,
+                     rung=None) -> np.ndarray:
     """Largest constant feed <= cap at every grid point whose predicted contour errors stay
-    within ``share`` of their limits (bisection; each model's error grows with the feed)."""
+    within ``share`` of their limits (bisection; each model's error grows with the feed).
+    ``rung``: how the ladder of the response model runs the grid (halves.halved.rung)."""
     g = prob.geom
     # contour errors of the same loops (position and orientation) share each run of the ladder
     ladder = [c for c in prob.constraints if c.family.startswith("contour_") and hasattr(c, "feed_cap")]
@@ -43,7 +46,7 @@ def contour_feed_cap(prob: Problem, cap: np.ndarray, share: float = 1.0, iterati
     for c in ladder:
         groups.setdefault(id(getattr(c, "response", c)), []).append(c)
     for first, *rest in groups.values():
-        cap = first.feed_cap(g, cap, share * first.limit, also=[(c, share * c.limit) for c in rest])
+        cap = first.feed_cap(g, cap, share * first.limit, also=[(c, share * c.limit) for c in rest], rung=rung)
     for c in prob.constraints:
         if not c.family.startswith("contour_") or hasattr(c, "feed_cap"):
             continue
@@ -123,20 +126,22 @@ def _graded(s: np.ndarray, cap: np.ndarray, a_eff: np.ndarray, j_eff: np.ndarray
     return np.maximum(h, 0.0)
 
 
-def initial_feed(prob: Problem, rounds: int = 16) -> np.ndarray:
+def initial_feed(prob: Problem, rounds: int = 16, worst=None) -> np.ndarray:
     """A feasible start: the quasi-static cap, graded by acceleration and jerk budgets.
 
     Where the result still breaks a limit, the cap is lowered there and the grading done
-    again, so every dip keeps gentle flanks; a global scale is the last resort.
+    again, so every dip keeps gentle flanks; a global scale is the last resort. ``worst``:
+    :meth:`Problem.pointwise_worst` or a stand-in for it (halves.halved).
     """
+    worst_of = prob.pointwise_worst if worst is None else worst
     s = prob.geom.s
-    cap = velocity_cap(prob)
+    cap = velocity_cap(prob, rung=getattr(worst, "rung", None))
     a_eff, j_eff = _budgets(prob)
     span = GRID_PER_SPAN
     for _ in range(rounds):
         coef = _min_over_support(prob.knots, s, _graded(s, cap, a_eff, j_eff))
         coef[0] = coef[-1] = 0.0
-        worst = prob.pointwise_worst(coef)
+        worst = worst_of(coef)
         if worst.max() <= 1.0:
             return coef
         # every ratio grows at least like f^2 away from pure velocity limits: f / sqrt(r)
@@ -153,7 +158,7 @@ def _spread_min(values: np.ndarray, span: int) -> np.ndarray:
 
 
 def lift(prob: Problem, coef: np.ndarray, target: float = LIFT_TARGET, rounds: int = LIFT_ROUNDS,
-         max_step: float = LIFT_MAX_STEP) -> np.ndarray:
+         max_step: float = LIFT_MAX_STEP, worst=None) -> np.ndarray:
     r"""The feasible start raised where it runs far below every limit (feasible still).
 
     The start spends half of each acceleration and jerk budget on the feed's changes and
@@ -170,9 +175,11 @@ def lift(prob: Problem, coef: np.ndarray, target: float = LIFT_TARGET, rounds: i
     with r the largest ratio at each grid point, ρ = ``target``, w a knot span's grid points
     and c = ``max_step``, and this repeated: the SLP still has room below the limits to give
     the feed its shape. A round that breaks a limit after all (the feed-change terms, the
-    loops' memory) is taken back, and the target lowered around the break.
+    loops' memory) is taken back, and the target lowered around the break. ``worst``: as
+    for :func:`initial_feed`.
     """
-    best, r_best = coef, prob.pointwise_worst(coef)
+    worst_of = prob.pointwise_worst if worst is None else worst
+    best, r_best = coef, worst_of(coef)
     if r_best.max() > 1.0:
         return coef
     goal = np.full(r_best.shape, float(target))
@@ -183,7 +190,7 @@ def lift(prob: Problem, coef: np.ndarray, target: float = LIFT_TARGET, rounds: i
             break
         trial = best * _support_min(prob, fac)
         trial[0] = trial[-1] = 0.0
-        r = prob.pointwise_worst(trial)
+        r = worst_of(trial)
         if r.max() > 1.0:
             broke = _spread_min(np.where(r > 1.0, 0.0, 1.0), 3 * GRID_PER_SPAN) == 0.0
             goal[broke] *= 0.8

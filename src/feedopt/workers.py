@@ -179,10 +179,12 @@ class SharedSlots:
 
         self.paths, self.maps, self.free = [], [], []
         self.nbytes = int(nbytes)
+        self.usable = False  # (put_object's files too; none with n = 0 slots)
         try:
             st = os.statvfs(SHARED_DIR)
             if st.f_bavail * st.f_frsize < 4 * n * self.nbytes:
                 return
+            self.usable = True
             for _ in range(n):
                 fd, path = tempfile.mkstemp(prefix="feedopt-", dir=SHARED_DIR)
                 self.paths.append(path)
@@ -228,7 +230,7 @@ class SharedSlots:
         import tempfile
         import uuid
 
-        if not self.maps:
+        if not self.usable:
             return None
         data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
         try:
@@ -248,7 +250,7 @@ class SharedSlots:
     def close(self) -> None:
         import os
 
-        self.maps, self.free = [], []
+        self.maps, self.free, self.usable = [], [], False
         for path in self.paths:
             try:
                 os.unlink(path)
