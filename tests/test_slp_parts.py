@@ -96,3 +96,36 @@ def test_run_writes_the_same_files_for_any_jobs_when_one_segment_runs_in_parts(t
         for f in out.iterdir():
             f.unlink()
     assert outs[1] == outs[2]
+
+
+def test_a_partial_sweep_runs_in_parts_and_moves_only_its_windows(hemisphere, monkeypatch, counted_workers):
+    # a re-solve around a few marked control points (as the refinement's) in parts: only the
+    # windows holding them move, it stays feasible, gains what a sweep of those windows in
+    # order gains, and gives the same feed with the parts and seams on workers
+    prob, up = hemisphere
+    n = prob.n_coef
+    only = np.zeros(n, dtype=bool)
+    only[[n // 6, n // 2, 5 * n // 6]] = True
+    in_order = slp.solve(prob, up, sweeps=1, only=only)
+    monkeypatch.setattr(slp, "PART_WINDOWS", 1)
+    prob.stats.clear()
+    parts = slp.solve(prob, up, sweeps=1, only=only)
+    assert prob.stats["parts"] == 2
+    window, overlap = 60, 20
+    moved = np.zeros(n, dtype=bool)
+    for lo, hi in slp._windows(0, n, window, overlap):
+        if only[lo:hi].any():
+            moved[lo:hi] = True
+    cut, seams = slp._plan_parts(prob, up, 2, window, overlap)
+    for a, b in cut + [(max(lo - overlap, 0), min(hi + overlap, n)) for lo, hi in seams]:
+        for lo, hi in slp._windows(a, b, window, overlap):
+            if only[lo:hi].any():
+                moved[lo:hi] = True
+    assert np.array_equal(parts[~moved], up[~moved]) and not np.array_equal(parts, up)
+    assert prob.max_ratio(parts) <= 1.0
+    t_up, t_order, t_parts = (prob.time(c)[0] for c in (up, in_order, parts))
+    assert t_up - t_parts >= 0.9 * (t_up - t_order) > 0
+    pool, handed = counted_workers(2)
+    with lend(pool, 1):
+        lent = slp.solve(prob, up, sweeps=1, only=only)
+    assert handed.count(slp._solve_part) >= 1 and np.array_equal(lent, parts)

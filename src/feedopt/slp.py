@@ -324,7 +324,8 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     with a small margin below every active limit, and a step is only taken when the true
     constraints hold on the window's grid points. Points outside the window stay fixed, so
     f, f', f'' stay continuous across windows and the cost grows linearly with path length.
-    A long segment's full sweep runs in parts (:func:`_sweep_in_parts`).
+    A long segment's sweep runs in parts (:func:`_sweep_in_parts`), a partial one (``only``)
+    too where it has windows enough.
     """
     n = prob.n_coef
     stats = prob.stats
@@ -339,11 +340,11 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     if only is not None:
         # re-optimise just the windows that contain a control point marked in ``only``
         windows = [(lo, hi) for lo, hi in windows if only[lo:hi].any()]
-    n_parts = _part_count(len(windows)) if only is None and prob.nonlocal_constraints else 1
+    n_parts = _part_count(len(windows)) if prob.nonlocal_constraints else 1
     for sweep in range(sweeps):
         parts, seams = _plan_parts(prob, coef, n_parts, window, overlap) if n_parts > 1 else ([], [])
         if len(parts) > 1:
-            coef = _sweep_in_parts(prob, coef, parts, seams, window, overlap, max_iter, tol, margin)
+            coef = _sweep_in_parts(prob, coef, parts, seams, window, overlap, max_iter, tol, margin, only)
         else:
             coef, _ = _sweep(prob, coef, windows, None, max_iter, tol, margin, stats)
         T = prob.time(coef)[0]
@@ -386,44 +387,60 @@ def _part_count(n_windows: int) -> int:
 
 
 def _sweep_in_parts(prob: Problem, coef: np.ndarray, parts: list, seams: list, window: int, overlap: int,
-                    max_iter: int, tol: float, margin: float) -> np.ndarray:
+                    max_iter: int, tol: float, margin: float, only: np.ndarray | None = None) -> np.ndarray:
     r"""One sweep of a long segment as independent sweeps of its ``parts`` and then of the
-    ``seams`` between them (:func:`_plan_parts`).
+    ``seams`` between them (:func:`_plan_parts`); with ``only``, of their windows that hold
+    a control point it marks.
 
     Between two parts a buffer of control points keeps its feed while the parts are solved:
     it lasts the loops' memory (:attr:`Problem.memory_s`) along that feed, so what the part
     before it changes has decayed to :math:`e^{-5}` in the state the part after it starts
     from, the same reach every window's grid has. Each part is its own problem (a stretch of
     the grid, :meth:`Problem.part`), solved here or by an idle worker of ``--jobs``
-    (workers.lent); then the seams' windows, in order of s, optimise each buffer with its
-    neighbours' last control points, from the exact states. How the parts are cut depends on
-    the segment alone, so the feed is the same for any number of processes.
+    (workers.lent); then the seams' windows optimise each buffer with its neighbours' last
+    control points, each seam a problem of its own too, from the states along the parts'
+    feed (a whole part lies between two seams: what one seam changes has died away long
+    before the next). How the parts are cut depends on the segment alone, so the feed is the
+    same for any number of processes.
     """
-    n, st = prob.n_coef, prob.band_start
-    # each part's grid: from its first window's entry to 1.5 memories past its last control
-    # point (its last window reaches one, along a feed its own steps barely change there);
-    # a part's problem is made when it is run (all of them at once would hold the grid twice)
-    tasks, entry = [], None
-    for a, b in parts:
+    n = prob.n_coef
+    out = coef.copy()
+    for stage in (parts, [(max(lo - overlap, 0), min(hi + overlap, n)) for lo, hi in seams]):
+        todo, tasks = _part_tasks(prob, out, stage, window, overlap, max_iter, tol, margin, only)
+        for (a, b), (piece, part_stats) in zip(todo, _run_parts(prob, tasks)):
+            out[a:b] = piece[a:b]
+            for k, v in part_stats.items():
+                prob.stats[k] = prob.stats.get(k, 0) + v
+    prob.stats["parts"] = prob.stats.get("parts", 0) + len(parts)
+    return out
+
+
+def _part_tasks(prob: Problem, coef: np.ndarray, ranges: list, window: int, overlap: int, max_iter: int,
+                tol: float, margin: float, only: np.ndarray | None) -> tuple[list, list]:
+    """The ranges of control points (a, b) that have windows to solve (all, or those holding
+    a control point ``only`` marks), and their tasks for :func:`_run_parts`, in order of s.
+
+    Each range's grid runs from its first window's entry to 1.5 memories past its last
+    control point (its last window reaches one, along a feed its own steps barely change
+    there); its problem is made when it is run (all of them at once would hold the grid
+    twice), its entry state found along ``coef``."""
+    st = prob.band_start
+    todo, tasks, entry = [], [], None
+    for a, b in ranges:
+        wins = _windows(a, b, window, overlap)
+        if only is not None:
+            wins = [(lo, hi) for lo, hi in wins if only[lo:hi].any()]
+        if not wins:
+            continue
         g_a = max(int(np.searchsorted(st + FEED_DEGREE, a, side="left")) - 1, 0)
         g_b = prob.index_after(coef, _last_moved(st, b - 1), 1.5 * prob.memory_s)
         x = None
         if g_a > 0:
             entry = (g_a, prob.response_entry(coef, g_a, entry))
             x = entry[1]
-        tasks.append(((g_a, g_b), coef, _windows(a, b, window, overlap),
-                      None if x is None else (0, x), max_iter, tol, margin))
-    out = coef.copy()
-    for (a, b), (piece, part_stats) in zip(parts, _run_parts(prob, tasks)):
-        out[a:b] = piece[a:b]
-        for k, v in part_stats.items():
-            prob.stats[k] = prob.stats.get(k, 0) + v
-    entry = None
-    for lo, hi in seams:
-        a, b = max(lo - overlap, 0), min(hi + overlap, n)
-        out, entry = _sweep(prob, out, _windows(a, b, window, overlap), entry, max_iter, tol, margin, prob.stats)
-    prob.stats["parts"] = prob.stats.get("parts", 0) + len(parts)
-    return out
+        todo.append((a, b))
+        tasks.append(((g_a, g_b), coef, wins, None if x is None else (0, x), max_iter, tol, margin))
+    return todo, tasks
 
 
 def _plan_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, overlap: int):
