@@ -70,6 +70,8 @@ class PathLimits:
 
 #: servo samples simulated at once: memory stays bounded at any program length
 CHUNK_SAMPLES = 1 << 16
+#: chunks of a simulation waiting for each lent worker at most (simulate_segment)
+CHUNKS_WAITING = 4
 #: the duration of the bins a simulation keeps its maxima in
 BIN_S = 5e-4
 #: bins whose middle sample's error is within this share of a chunk's largest are measured at
@@ -517,11 +519,16 @@ def simulate_segment(machine: Machine, path: PathSpline, law, c_start=None, tail
             # to this segment, in one of them, while this process goes on with the next chunk's
             # commands and loops (only they carry from chunk to chunk). A worker gets the chunk's
             # arrays through a shared slot where there is one free, else through its pipe.
+            # Up to CHUNKS_WAITING chunks wait for each worker: this process makes commands
+            # unevenly (a new stretch of the axes table every few chunks costs two chunks'
+            # worth), and a shorter queue left the worker idle meanwhile while this process
+            # measured more chunks itself (60k wound path's simulation: a queue of two, 22-28 s;
+            # of four, 19-24 s, the same bins).
             arrays = (q_act, q_cmd, q_cmd_lo, s_c, s_lo)
             small = ((kin, path, extra, B if probe else 1, B), motion)
-            if sum(not f.done() for f, _ in pending.values()) < 2 * n_workers:
+            if sum(not f.done() for f, _ in pending.values()) < CHUNKS_WAITING * n_workers:
                 if slots is None:
-                    slots = SharedSlots(2 * n_workers + 1, chunk * (3 * q_cmd.shape[1] + 2) * 8)
+                    slots = SharedSlots(CHUNKS_WAITING * n_workers + 1, chunk * (3 * q_cmd.shape[1] + 2) * 8)
                     shared_ref = slots.put_object((kin, path, extra))
                 slot = slots.put(arrays) if slots.ready and shared_ref is not None else None
                 if slot is not None:

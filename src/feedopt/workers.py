@@ -94,7 +94,7 @@ class lend:
     """``with lend(pool, workers):`` the segment this process runs may hand work to
     ``workers`` of ``pool``'s processes, which are idle: parts of its SLP sweep (slp.py) and
     pieces of its check between grid points (refine.py), one at a time to each
-    (:func:`share`), and chunks of its simulation to measure (simulate.py, two at most
+    (:func:`share`), and chunks of its simulation to measure (simulate.py, a few at most
     waiting); no lending with 0 or no pool."""
 
     def __init__(self, pool, workers: int):
