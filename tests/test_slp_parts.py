@@ -107,16 +107,18 @@ def test_a_partial_sweep_runs_in_parts_and_moves_only_its_windows(hemisphere, mo
     only = np.zeros(n, dtype=bool)
     only[[n // 6, n // 2, 5 * n // 6]] = True
     in_order = slp.solve(prob, up, sweeps=1, only=only)
-    monkeypatch.setattr(slp, "PART_WINDOWS", 1)
+    monkeypatch.setattr(slp, "PARTIAL_PART_WINDOWS", 1)
     prob.stats.clear()
     parts = slp.solve(prob, up, sweeps=1, only=only)
     assert prob.stats["parts"] == 2
     window, overlap = 60, 20
     moved = np.zeros(n, dtype=bool)
-    for lo, hi in slp._windows(0, n, window, overlap):
-        if only[lo:hi].any():
-            moved[lo:hi] = True
-    cut, seams = slp._plan_parts(prob, up, 2, window, overlap)
+    marked = [(lo, hi) for lo, hi in slp._windows(0, n, window, overlap) if only[lo:hi].any()]
+    for lo, hi in marked:
+        moved[lo:hi] = True
+    cut, seams = slp._plan_parts(prob, up, 2, window, overlap, marked)
+    # (cut between the marked windows: as many of them on either side as may be)
+    assert all(any(a <= lo < b for lo, _ in marked) for a, b in cut)
     for a, b in cut + [(max(lo - overlap, 0), min(hi + overlap, n)) for lo, hi in seams]:
         for lo, hi in slp._windows(a, b, window, overlap):
             if only[lo:hi].any():

@@ -340,9 +340,11 @@ def solve(prob: Problem, coef: np.ndarray, max_iter: int = 30, tol: float = 2e-4
     if only is not None:
         # re-optimise just the windows that contain a control point marked in ``only``
         windows = [(lo, hi) for lo, hi in windows if only[lo:hi].any()]
-    n_parts = _part_count(len(windows)) if prob.nonlocal_constraints else 1
+    n_parts = (_part_count(len(windows), None if only is None else PARTIAL_PART_WINDOWS)
+               if prob.nonlocal_constraints else 1)
     for sweep in range(sweeps):
-        parts, seams = _plan_parts(prob, coef, n_parts, window, overlap) if n_parts > 1 else ([], [])
+        parts, seams = (_plan_parts(prob, coef, n_parts, window, overlap, None if only is None else windows)
+                        if n_parts > 1 else ([], []))
         if len(parts) > 1:
             coef = _sweep_in_parts(prob, coef, parts, seams, window, overlap, max_iter, tol, margin, only)
         else:
@@ -377,11 +379,17 @@ def _sweep(prob: Problem, coef: np.ndarray, windows: list, entry, max_iter: int,
 PART_WINDOWS = 24
 
 
-def _part_count(n_windows: int) -> int:
+#: ... and a partial sweep's (only its windows that hold a marked control point) of this many
+#: of those: they lie apart, and a part costs what its own grid costs to send
+PARTIAL_PART_WINDOWS = 6
+
+
+def _part_count(n_windows: int, least: int | None = None) -> int:
     """Parts of a sweep over ``n_windows`` windows: a power of two (two or four processes
-    share them evenly), each of at least PART_WINDOWS; one for a short segment."""
+    share them evenly), each of at least ``least`` (PART_WINDOWS); one for a short segment."""
+    least = PART_WINDOWS if least is None else least
     k = 1
-    while n_windows >= 2 * k * PART_WINDOWS:
+    while n_windows >= 2 * k * least:
         k *= 2
     return k
 
@@ -443,14 +451,18 @@ def _part_tasks(prob: Problem, coef: np.ndarray, ranges: list, window: int, over
     return todo, tasks
 
 
-def _plan_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, overlap: int):
+def _plan_parts(prob: Problem, coef: np.ndarray, n_parts: int, window: int, overlap: int,
+                windows: list | None = None):
     """The parts' control points (a, b) and the buffers (lo, hi) between them: ``n_parts``
     of them, or half as many where a buffer (a loop memory along the feed: many control
-    points on a fine grid) would leave a part less than a window."""
+    points on a fine grid) would leave a part less than a window. The parts are of equal
+    length, or, given the ``windows`` a partial sweep solves, of as many of those each."""
     n, st = prob.n_coef, prob.band_start
     while n_parts > 1:
         seams = []
-        for c in (round(j * n / n_parts) for j in range(1, n_parts)):
+        cuts = ([round(j * n / n_parts) for j in range(1, n_parts)] if windows is None else
+                [windows[round(j * len(windows) / n_parts)][0] for j in range(1, n_parts)])
+        for c in cuts:
             lo = c - overlap // 2
             # the last grid point the part before moves, and the loops' memory after it
             g_need = prob.index_after(coef, _last_moved(st, lo - 1), prob.memory_s)
