@@ -214,3 +214,23 @@ def test_shared_slots_hand_arrays_and_an_object_over_and_leave_nothing(tmp_path,
     monkeypatch.setattr(workers, "SHARED_DIR", str(tmp_path / "missing"))
     none = workers.SharedSlots(2, 1000)
     assert not none.ready and none.put((a,)) is None and none.put_object(a) is None
+
+
+def test_a_shared_object_crosses_to_a_task_as_its_file_or_whole(tmp_path, monkeypatch):
+    import pickle
+
+    from feedopt import workers
+
+    monkeypatch.setattr(workers, "SHARED_DIR", str(tmp_path))
+    big = {"path": np.arange(100_000.0)}
+    slots = workers.SharedSlots(0, 0)                 # no slots: put_object still works
+    ref = workers.Shared(big, slots.put_object(big))
+    assert ref.obj is big                             # here: the object itself
+    sent = pickle.dumps(ref)
+    assert len(sent) < 1000                           # to a task: the file's descriptor alone
+    there = pickle.loads(sent)
+    assert np.array_equal(there.obj["path"], big["path"]) and there.obj is not big
+    whole = pickle.loads(pickle.dumps(workers.Shared(big)))   # no file: the object itself
+    assert np.array_equal(whole.obj["path"], big["path"])
+    slots.close()
+    assert list(tmp_path.iterdir()) == []

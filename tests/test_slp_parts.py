@@ -73,7 +73,8 @@ def test_the_check_between_grid_points_on_workers_finds_what_this_process_finds(
     pool, handed = counted_workers(3)
     with lend(pool, 2):
         lent, seen_lent = refine.between_grid_peaks(prob, coef)
-    assert handed.count(refine._between_piece) >= 2
+    assert handed.count(refine._between_task) >= 2
+    assert not list(Path("/dev/shm").glob("feedopt-*"))   # (the shared path's file is gone)
     assert here.size > 0 and np.array_equal(here, lent)
     assert np.array_equal(seen_here.worst, seen_lent.worst)
     assert seen_here.entries.keys() == seen_lent.entries.keys()

@@ -18,7 +18,7 @@ from .knots import split_by_time
 from .machine import Machine
 from .optimize import _GL_X, Problem, _support_min, rebuilt, setup
 from .slp import solve
-from .workers import share
+from .workers import Shared, SharedSlots, lent, share
 from .start import _spread_min, initial_feed, lift
 from .path import PathSpline
 
@@ -171,22 +171,40 @@ def _between(prob: Problem, coef: np.ndarray, stretches: list, sub: int) -> list
                 known = (a, x)
             tasks.append((j, a, min(i1, a + BETWEEN_PIECE), x))
 
+    # what every piece needs goes to a worker once (the path of a 60k-point segment is a
+    # pickle of 17 MB), the rest with each piece
+    common = (path, machine, cap, c_start, local, nonlocal_)
+    slots = SharedSlots(0, 0) if (lent() or (None, 0))[1] > 0 and len(tasks) > 1 else None
+    common = Shared(common, slots.put_object(common) if slots is not None else None)
+
     def args(k):
         _, a, b, x = tasks[k]
         # the geometry reaches BETWEEN_MARGIN intervals past the piece's ends, so that a point
         # near them sees the path's bend and turn beyond them as the whole grid's would
         ea, eb = max(a - BETWEEN_MARGIN, 0), min(b + BETWEEN_MARGIN, s0.size - 1)
-        return (path, machine, cap, c_start, prob.knots, coef, s0[ea:eb + 1], a - ea, b - ea,
+        return (common, prob.knots, coef, s0[ea:eb + 1], a - ea, b - ea,
                 {n: None if v is None else v[ea:eb + 1] for n, v in scales.items()},
-                local, nonlocal_, prob.geom.q[0], x, b == s0.size - 1, sub, a)
+                prob.geom.q[0], x, b == s0.size - 1, sub, a)
 
-    done = share(_between_piece, len(tasks), args)
+    try:
+        done = share(_between_task, len(tasks), args)
+    finally:
+        if slots is not None:
+            slots.close()
     out = [[np.empty((i1 - i0, sub - 1)), {}] for i0, i1, _ in stretches]
     for (j, a, b, _), (vals, found) in zip(tasks, done):
         i0 = stretches[j][0]
         out[j][0][a - i0:b - i0] = vals
         out[j][1].update(found)
     return [tuple(o) for o in out]
+
+
+def _between_task(common: Shared, knots, coef, s_ext, a, b, scales, q_first, x0, at_end, sub, g0):
+    """:func:`_between_piece` with the path, machine, feed cap, start branch and constraints
+    that every piece shares (a task of :func:`_between`)."""
+    path, machine, cap, c_start, local, nonlocal_ = common.obj
+    return _between_piece(path, machine, cap, c_start, knots, coef, s_ext, a, b, scales, local, nonlocal_,
+                          q_first, x0, at_end, sub, g0)
 
 
 def _between_piece(path: PathSpline, machine: Machine, cap, c_start, knots: np.ndarray, coef: np.ndarray,

@@ -259,6 +259,22 @@ class SharedSlots:
         self.paths = []
 
 
+class Shared:
+    """An object that :func:`share`'s tasks all take: in this process the object itself; sent
+    to a worker, only the descriptor of the file :meth:`SharedSlots.put_object` wrote it to
+    (None: the object, pickled with each task), read there once (:func:`shared_object`)."""
+
+    def __init__(self, obj, desc=None):
+        self.obj, self.desc = obj, desc
+
+    def __reduce__(self):
+        return (Shared, (self.obj,)) if self.desc is None else (_shared_from, (self.desc,))
+
+
+def _shared_from(desc) -> Shared:
+    return Shared(shared_object(desc))
+
+
 #: the object :func:`shared_object` read last (a worker's tasks of one segment share it)
 _SHARED_OBJECT: tuple = (None, None)
 
