@@ -5,6 +5,7 @@ Small files are written in tmp_path; the shared benchmark is read through ``shar
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -262,3 +263,71 @@ def test_shared_fan_shaped_toolposes(shared_data):
     assert tp.line.tolist() == list(range(2, 27))
     tilt = np.degrees(np.arccos(tp.O[:, 2]))
     assert 10.1 < tilt.min() < 10.3 and 41.4 < tilt.max() < 41.6
+
+
+def _csv_variants():
+    rng = np.random.default_rng(3)
+    n = 40
+    t = np.linspace(0, 1, n)
+    P = np.c_[10 * np.cos(t), 10 * np.sin(t), t]
+    O = np.c_[0.1 * np.sin(3 * t), 0.1 * np.cos(3 * t), np.ones(n)]
+    O *= (1 + rng.uniform(-0.004, 0.004, n))[:, None] / np.linalg.norm(O, axis=1)[:, None]
+    feed = rng.uniform(100, 3000, n)
+    rows = lambda cols, fmt, sep: [sep.join(fmt.format(v) for v in r) for r in cols]
+    yield "plain.csv", "x,y,z,i,j,k\n" + "\n".join(rows(np.c_[P, O], "{:.6f}", ",")) + "\n"
+    yield "feed.csv", "X [mm],Y [mm],Z [mm],i,j,k,F [mm/s]\n" + "\n".join(rows(np.c_[P, O, feed], "{:.9g}", ",")) + "\n"
+    yield "inch.csv", "x_in;y_in;z_in\n" + "\n".join(rows(P / 25.4, "{:+.5e}", ";")) + "\n"
+    yield "tabs.csv", "k\ti\tj\tz\ty\tx\n" + "\n".join(rows(np.c_[O[:, [2, 0, 1]], P[:, ::-1]], " {:.4f} ", "\t")) + "\n"
+    yield "headerless.csv", "\n".join(rows(np.c_[P, O], "{:.7f}", ",")) + "\n"
+    yield "comment.csv", "# x y z i j k\n" + "\n".join(rows(np.c_[P, O], "{:.6e}", ",")) + "\n"
+    # rows the whole-block reading leaves to the row-by-row one: a decimal comma, quotes, a
+    # blank and a comment between rows, a feed column in ipm
+    body = rows(np.c_[P, O], "{:.6f}", ";")
+    body[5] = body[5].replace(".", ",", 1)
+    body[7] = '"' + body[7].replace(";", '";"', 1) + '"'
+    yield "mixed.csv", "x;y;z;i;j;k\n" + "\n".join(body[:10] + ["", "# half way"] + body[10:]) + "\n"
+    yield "ipm.csv", "x,y,z,feed_ipm\n" + "\n".join(rows(np.c_[P, feed / 25.4], "{:.6f}", ",")) + "\n"
+
+
+@pytest.mark.parametrize("block", [7, 8192])
+def test_rows_read_at_once_are_those_read_one_by_one(tmp_path, monkeypatch, block):
+    import feedopt.io.csv as C
+
+    monkeypatch.setattr(C, "ROW_BLOCK", block)
+    real, at_once = C._add_plain_rows, {}
+
+    def seen(builder, layout, rows):
+        ok = real(builder, layout, rows)
+        at_once.setdefault(Path(builder.path).name, []).append(ok)
+        return ok
+
+    monkeypatch.setattr(C, "_add_plain_rows", seen)
+    for name, text in _csv_variants():
+        f = tmp_path / name
+        f.write_text(text)
+        fast = read_csv(f)
+        with monkeypatch.context() as m:
+            m.setattr(C, "_add_plain_rows", lambda *a: False)
+            slow = read_csv(f)
+        for k, v in vars(slow).items():
+            w = getattr(fast, k)
+            assert (np.array_equal(v, w, equal_nan=True) if isinstance(v, np.ndarray) else v == w), (name, k)
+    # the plain files were read a block at a time; the mixed one's odd rows one by one
+    assert all(all(v) for k, v in at_once.items() if k != "mixed.csv") and len(at_once) == 8
+    assert not all(at_once["mixed.csv"])
+
+
+def test_the_first_bad_row_is_named_though_the_file_breaks_later(tmp_path, monkeypatch):
+    import feedopt.io.csv as C
+
+    monkeypatch.setattr(C, "ROW_BLOCK", 16)
+    rows = [f"{k * 0.5:.3f},{k * 0.25:.3f},0,0,0,1" for k in range(100)]
+    rows[40] = "20.000,nan,0,0,0,1"         # line 42: in the third block of rows
+    f = tmp_path / "bad.csv"
+    f.write_bytes(("x,y,z,i,j,k\n" + "\n".join(rows[:90])).encode() + b"\n\x00\x01binary\n")
+    with pytest.raises(InputError, match=r"bad\.csv:42: column y is nan"):
+        read_csv(f)
+    rows[40] = "20.000,10.000,0,0,0,1.2"    # a tool vector 20% long
+    f.write_text("x,y,z,i,j,k\n" + "\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=r"bad\.csv:42: tool axis \(0, 0, 1\.2\) has length 1\.2"):
+        read_csv(f)

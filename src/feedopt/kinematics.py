@@ -560,14 +560,18 @@ def _rot_jet(axis: str, t: np.ndarray) -> np.ndarray:
     from . import jets
 
     c, s = jets.cos(t), jets.sin(t)
-    one = jets.constant(np.ones_like(t[0]))
-    zero = np.zeros_like(c)
-    rows = {
-        "x": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
-        "y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
-        "z": [[c, -s, zero], [s, c, zero], [zero, zero, one]],
-    }[axis]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    k = "xyz".index(axis)
+    i, j = [m for m in range(3) if m != k]
+    # (entries written into one array: stacking nine jets took three times as long)
+    out = np.zeros(c.shape + (3, 3))
+    out[0, ..., k, k] = 1.0
+    out[..., i, i] = c
+    out[..., j, j] = c
+    # about y the sine's signs are the other way round (z x -> x: R[0, 2] = s)
+    sg = -1.0 if axis == "y" else 1.0
+    out[..., i, j] = -sg * s
+    out[..., j, i] = sg * s
+    return out
 
 
 def _axis_rot_jet(u: tuple, phi: np.ndarray) -> np.ndarray:

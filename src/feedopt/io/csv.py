@@ -9,9 +9,11 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError
-from ..toolpath import FEED, Toolpath
-from .common import PointBuilder, check_axis, iter_lines, parse_float
+from ..toolpath import FEED, START, Toolpath
+from .common import AXIS_LENGTH_TOL, PointBuilder, check_axis, iter_lines, parse_float
 
 INCH_MM = 25.4
 _SEPARATORS = (",", ";", "\t")
@@ -99,20 +101,32 @@ def read_csv(path: str | Path) -> Toolpath:
     builder = PointBuilder(path, "csv")
     layout: _Layout | None = None
     comment: tuple[int, str] | None = None
-    for n, text in iter_lines(path):
-        s = text.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            if layout is None:
-                comment = (n, s[1:].strip())
-            continue
-        if layout is None:
-            layout = _first_layout(src, n, s, comment)
-            builder.warnings.extend(layout.warnings)
-            if layout.header_line == n:
+    block: list[tuple[int, str]] = []   # data rows not yet parsed (ROW_BLOCK at a time)
+    try:
+        for n, text in iter_lines(path):
+            s = text.strip()
+            if not s:
                 continue
-        _add_row(builder, layout, n, s)
+            if s.startswith("#"):
+                if layout is None:
+                    comment = (n, s[1:].strip())
+                continue
+            if layout is None:
+                layout = _first_layout(src, n, s, comment)
+                builder.warnings.extend(layout.warnings)
+                if layout.header_line == n:
+                    continue
+            block.append((n, s))
+            if len(block) >= ROW_BLOCK:
+                _add_rows(builder, layout, block)
+                block = []
+    except InputError:
+        # (a row before the line the file broke at is reported first, as it comes first)
+        if block:
+            _add_rows(builder, layout, block)
+        raise
+    if block:
+        _add_rows(builder, layout, block)
     if layout is None:
         raise InputError(src, None, "no header and no data rows (only comments)")
     return builder.build(has_orientation=layout.has_orientation, units=layout.units)
@@ -253,6 +267,69 @@ def _headerless_layout(src: str, n: int, ncols: int, sep: str | None) -> _Layout
 def _shown(label: str) -> str:
     """A column name as messages show it: quoted if it has characters that break the line."""
     return label if label.isprintable() else repr(label)
+
+
+#: data rows parsed at once
+ROW_BLOCK = 8192
+_PLAIN = frozenset("0123456789+-.eE \t")
+
+
+def _add_rows(builder: PointBuilder, layout: _Layout, rows: list[tuple[int, str]]) -> None:
+    """Parse data rows and append their CL points: all at once where every field is a plain
+    number, a unit tool vector and a positive feed; else row by row (:func:`_add_row`, whose
+    message names the first row that is not)."""
+    if not _add_plain_rows(builder, layout, rows):
+        for n, s in rows:
+            _add_row(builder, layout, n, s)
+
+
+def _add_plain_rows(builder: PointBuilder, layout: _Layout, rows: list[tuple[int, str]]) -> bool:
+    """:func:`_add_rows`'s vectorised way, or False (nothing added) where it does not apply."""
+    sep = layout.sep
+    if sep is None or sep == " ":
+        return False
+    texts = [s for _, s in rows]
+    if any(s.count(sep) != layout.ncols - 1 for s in texts):
+        return False
+    joined = sep.join(texts)
+    # only digits, signs, points, exponents and blanks: float() then accepts what
+    # parse_float's pattern does (no nan, inf, underscores, quotes or decimal commas)
+    if not set(joined) <= _PLAIN | {sep}:
+        return False
+    try:
+        vals = np.array([float(f) for f in joined.split(sep)]).reshape(len(rows), layout.ncols)
+    except ValueError:
+        return False
+    if not np.isfinite(vals).all():
+        return False
+    # (a number times an inch may overflow, as row by row: build() names it out of range)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ix = layout.index
+        P = np.column_stack([vals[:, ix[r]] * layout.scale[r] for r in ("x", "y", "z")])
+        if layout.has_orientation:
+            v = np.column_stack([vals[:, ix[r]] * layout.scale[r] for r in ("i", "j", "k")])
+            norm = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
+            if np.any(np.abs(norm - 1.0) > AXIS_LENGTH_TOL):
+                return False
+            O = v / norm[:, None]
+        else:
+            O = np.broadcast_to(np.asarray(_VERTICAL), P.shape)
+        feed = np.full(len(rows), math.nan)
+        if "feed" in ix:
+            feed = vals[:, ix["feed"]] * layout.scale["feed"]
+            if np.any(feed <= 0):
+                return False
+    if not builder.P:
+        feed[0] = math.nan  # nothing arrives at the start point
+    first = not builder.P
+    builder.P.extend(map(tuple, P.tolist()))
+    builder.O.extend(map(tuple, O.tolist()))
+    builder.move.extend([FEED] * len(rows))
+    if first and builder.move:
+        builder.move[0] = START
+    builder.feed.extend(feed.tolist())
+    builder.line.extend(n for n, _ in rows)
+    return True
 
 
 def _add_row(builder: PointBuilder, layout: _Layout, n: int, s: str) -> None:
