@@ -179,6 +179,16 @@ def _run_lines(run: FeedRun, last: dict, scale: dict, lin: float, inv: bool, pre
     return lines
 
 
+def _feed_prefix(inv: bool, feed_mode: str, mode: str | None) -> tuple[list[str], str, str]:
+    """The modal words a feed block starts with (G93/G94 where the feed mode changes, G1
+    where the motion mode does), and the feed and motion modes after it."""
+    want = "G93" if inv else "G94"
+    prefix = [want] if feed_mode != want else []
+    if mode != "G1":
+        prefix.append("G1")
+    return prefix, want, "G1"
+
+
 def format_program(events: list[Event], header_lines: list[str], opts: NcOptions,
                    rotary: tuple[str, ...], inverse_time: bool, inch: bool = False,
                    tape_marks: tuple[str | None, str | None] = (None, None)) -> str:
@@ -231,17 +241,9 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
             lines.append(f"{units_word} G90")
             restate = False
         if ev.kind == "feeds":
-            run = ev.run
-            inv = inverse_time if run.inverse_time is None else run.inverse_time
-            want = "G93" if inv else "G94"
-            prefix = []
-            if feed_mode != want:
-                prefix.append(want)
-                feed_mode = want
-            if mode != "G1":
-                prefix.append("G1")
-                mode = "G1"
-            lines += _run_lines(run, last, scale, lin, inv, prefix, opts)
+            inv = inverse_time if ev.run.inverse_time is None else ev.run.inverse_time
+            prefix, feed_mode, mode = _feed_prefix(inv, feed_mode, mode)
+            lines += _run_lines(ev.run, last, scale, lin, inv, prefix, opts)
             continue
         words = []
         for name, val in ev.values.items():
@@ -260,14 +262,7 @@ def format_program(events: list[Event], header_lines: list[str], opts: NcOptions
             lines.append(" ".join(([g] if g else []) + words))
         else:
             inv = inverse_time if ev.inverse_time is None else ev.inverse_time
-            want = "G93" if inv else "G94"
-            prefix = []
-            if feed_mode != want:
-                prefix.append(want)
-                feed_mode = want
-            if mode != "G1":
-                prefix.append("G1")
-                mode = "G1"
+            prefix, feed_mode, mode = _feed_prefix(inv, feed_mode, mode)
             if not words:
                 # A block whose axis words all round to the previous ones still takes time.
                 name, val = next(iter(ev.values.items()))
