@@ -391,6 +391,16 @@ class ResponseContour(ContourError):
             x0, a = x[-1], b
         return e, x0
 
+    def constant_feed_errors(self, geom: GridGeometry, f_mm_s: float, constraints: list, at_start: bool = True,
+                             at_end: bool = True, q_start: np.ndarray | None = None) -> list[np.ndarray]:
+        """The errors (n,) of ``constraints``, contour errors of these loops, where the grid
+        runs at the constant feed f (one run of the loops gives them all; the flags and
+        ``q_start`` as for :meth:`segment_errors`): a rung of :meth:`feed_cap`'s ladder."""
+        h = np.full(geom.s.size, f_mm_s ** 1.5)
+        z = np.zeros_like(h)
+        e, _ = self.segment_errors(geom, h, z, z, at_start=at_start, at_end=at_end, q_start=q_start)
+        return [c.normal(geom, e)[0] for c in constraints]
+
     def static_eps(self, geom: GridGeometry, f: np.ndarray) -> np.ndarray:
         """Predicted error (n,) where every point runs at its own feed f as if it were constant
         (no feed-change terms), filtered along the path from rest: the feasible start's cap."""
@@ -423,13 +433,8 @@ class ResponseContour(ContourError):
         ladder = top * FEED_LADDER_RATIO ** np.arange(FEED_LADDER_STEPS)
         pairs = [(self, limit)] + list(also)
         eps = [[] for _ in pairs]
-        z = np.zeros_like(cap)
-
-        def along(f):
-            e, _ = self.segment_errors(geom, np.full(cap.shape, f ** 1.5), z, z)
-            return [c.normal(geom, e)[0] for c, _ in pairs]
-
-        run = (rung([c for c, _ in pairs]) if rung is not None else None) or along
+        cs = [c for c, _ in pairs]
+        run = (rung(cs) if rung is not None else None) or (lambda f: self.constant_feed_errors(geom, f, cs))
         in_a_row = 0  # rungs in a row at which every point holds
         for f in ladder:
             for k, ek in enumerate(run(f)):

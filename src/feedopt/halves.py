@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .optimize import Problem
-from .workers import SharedSlots, lent, shared_object
+from .workers import Shared, lent, sharing
 
 #: grids of at least this many points are evaluated in halves (the 8k wound path: 28k)
 HALVES_MIN_GRID = 16_000
@@ -37,25 +37,21 @@ def _split(prob: Problem) -> tuple[int, int] | None:
     return g_mid, w
 
 
-def _second_half(ref, coef: np.ndarray) -> np.ndarray:
-    """The shared second half's largest ratio at every grid point (a worker's task)."""
-    return shared_object(ref).pointwise_worst(coef)
+def _second_half(part: Shared, coef: np.ndarray) -> np.ndarray:
+    """The second half's largest ratio at every grid point (a worker's task, or this
+    process's)."""
+    return part.obj.pointwise_worst(coef)
 
 
-def _rung_errors(part: Problem, which: list[int], f_mm_s: float) -> list[np.ndarray]:
-    """The contour errors ``which`` (indices into the problem's constraints) along a part
-    of the grid that does not start the segment, run from rest at the constant feed f."""
-    cs = [part.constraints[i] for i in which]
-    h = np.full(part.geom.s.size, f_mm_s ** 1.5)
-    z = np.zeros_like(h)
-    e, _ = cs[0].segment_errors(part.geom, h, z, z, at_start=False, at_end=part.grid_offset + h.size == part.n_grid,
-                                q_start=part.first_q)
-    return [c.normal(part.geom, e)[0] for c in cs]
-
-
-def _second_half_rung(ref, which: list[int], f_mm_s: float) -> list[np.ndarray]:
-    """:func:`_rung_errors` on the shared second half (a worker's task)."""
-    return _rung_errors(shared_object(ref), which, f_mm_s)
+def _second_half_rung(part: Shared, which: list[int], f_mm_s: float) -> list[np.ndarray]:
+    """The contour errors ``which`` (indices into the problem's constraints) along the second
+    half, which does not start the segment, run from rest at the constant feed f (a worker's
+    task, or this process's)."""
+    half = part.obj
+    cs = [half.constraints[i] for i in which]
+    return cs[0].constant_feed_errors(half.geom, f_mm_s, cs, at_start=False,
+                                      at_end=half.grid_offset + half.geom.s.size == half.n_grid,
+                                      q_start=half.first_q)
 
 
 class halved:
@@ -66,29 +62,33 @@ class halved:
 
     def __init__(self, prob: Problem):
         self.prob, self.cut = prob, _split(prob)
-        self.part = self.slots = self.ref = self.pool = None
+        self.part = self.sharing = self.pool = None
 
     def __enter__(self):
         if self.cut is None:
             return self
         g_mid, w = self.cut
-        self.part = self.prob.part(w, self.prob.geom.s.size - 1)
-        pool, n_workers = lent() or (None, 0)
-        if n_workers > 0:
-            self.slots = SharedSlots(0, 0)
-            self.ref = self.slots.put_object(self.part)
-            if self.ref is not None:
-                self.pool, self.part = pool, None
+        self.sharing = sharing(self.prob.part(w, self.prob.geom.s.size - 1))
+        self.part = self.sharing.__enter__()
+        if self.part.desc is not None:
+            # the worker evaluates the second half from its file; this process needs none of it
+            self.pool, self.part.obj = lent()[0], None
         return self
+
+    def _second(self, fn, *args):
+        """``fn(the second half, *args)``, on the worker from now where it holds that half, else
+        here when the result is asked for: a function giving the result."""
+        if self.pool is not None:
+            return self.pool.submit(fn, self.part, *args).result
+        return lambda: fn(self.part, *args)
 
     def __call__(self, coef: np.ndarray) -> np.ndarray:
         if self.cut is None:
             return self.prob.pointwise_worst(coef)
         g_mid, w = self.cut
-        fut = self.pool.submit(_second_half, self.ref, coef) if self.pool is not None else None
+        second = self._second(_second_half, coef)
         first = self.prob._worst_rows(coef, 0, g_mid, None)[0]
-        second = fut.result() if fut is not None else self.part.pointwise_worst(coef)
-        return np.concatenate([first, second[g_mid - w + 1:] + WARMUP_BOUND])
+        return np.concatenate([first, second()[g_mid - w + 1:] + WARMUP_BOUND])
 
     def rung(self, constraints: list):
         """For ResponseContour.feed_cap: the errors of ``constraints`` along the grid at a
@@ -101,19 +101,15 @@ class halved:
         first = prob.geom.rows(0, g_mid)
 
         def run(f_mm_s: float) -> list[np.ndarray]:
-            fut = self.pool.submit(_second_half_rung, self.ref, which, f_mm_s) if self.pool is not None else None
-            h = np.full(g_mid + 1, f_mm_s ** 1.5)
-            z = np.zeros_like(h)
-            e, _ = constraints[0].segment_errors(first, h, z, z, at_end=False)
-            head = [c.normal(first, e)[0] for c in constraints]
-            tail = fut.result() if fut is not None else _rung_errors(self.part, which, f_mm_s)
+            second = self._second(_second_half_rung, which, f_mm_s)
+            head = constraints[0].constant_feed_errors(first, f_mm_s, constraints, at_end=False)
             return [np.concatenate([a, b[g_mid - w + 1:] + WARMUP_BOUND * c.limit])
-                    for a, b, c in zip(head, tail, constraints)]
+                    for a, b, c in zip(head, second(), constraints)]
 
         return run
 
     def __exit__(self, *exc):
-        if self.slots is not None:
-            self.slots.close()
-        self.part = self.slots = self.ref = self.pool = None
+        if self.sharing is not None:
+            self.sharing.__exit__(*exc)
+        self.part = self.sharing = self.pool = None
         return False

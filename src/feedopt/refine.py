@@ -18,7 +18,7 @@ from .knots import split_by_time
 from .machine import Machine
 from .optimize import _GL_X, Problem, _support_min, rebuilt, setup
 from .slp import solve
-from .workers import Shared, SharedSlots, lent, share
+from .workers import Shared, share, sharing
 from .start import _spread_min, initial_feed, lift
 from .path import PathSpline
 
@@ -171,12 +171,6 @@ def _between(prob: Problem, coef: np.ndarray, stretches: list, sub: int) -> list
                 known = (a, x)
             tasks.append((j, a, min(i1, a + BETWEEN_PIECE), x))
 
-    # what every piece needs goes to a worker once (the path of a 60k-point segment is a
-    # pickle of 17 MB), the rest with each piece
-    common = (path, machine, cap, c_start, local, nonlocal_)
-    slots = SharedSlots(0, 0) if (lent() or (None, 0))[1] > 0 and len(tasks) > 1 else None
-    common = Shared(common, slots.put_object(common) if slots is not None else None)
-
     def args(k):
         _, a, b, x = tasks[k]
         # the geometry reaches BETWEEN_MARGIN intervals past the piece's ends, so that a point
@@ -186,11 +180,10 @@ def _between(prob: Problem, coef: np.ndarray, stretches: list, sub: int) -> list
                 {n: None if v is None else v[ea:eb + 1] for n, v in scales.items()},
                 prob.geom.q[0], x, b == s0.size - 1, sub, a)
 
-    try:
+    # what every piece needs goes to a worker once (the path of a 60k-point segment is a
+    # pickle of 17 MB), the rest with each piece
+    with sharing((path, machine, cap, c_start, local, nonlocal_), len(tasks) > 1) as common:
         done = share(_between_task, len(tasks), args)
-    finally:
-        if slots is not None:
-            slots.close()
     out = [[np.empty((i1 - i0, sub - 1)), {}] for i0, i1, _ in stretches]
     for (j, a, b, _), (vals, found) in zip(tasks, done):
         i0 = stretches[j][0]

@@ -275,6 +275,27 @@ def _shared_from(desc) -> Shared:
     return Shared(shared_object(desc))
 
 
+class sharing:
+    """``with sharing(obj) as ref:`` a :class:`Shared` of ``obj`` for the tasks of the workers
+    lent to this process: written to a file in /dev/shm (``ref.desc``) where there are lent
+    workers and such a file system, else the object alone (``ref.desc`` None); with ``wanted``
+    False never a file. The file goes at exit."""
+
+    def __init__(self, obj, wanted: bool = True):
+        self.obj, self.wanted, self.slots = obj, wanted, None
+
+    def __enter__(self) -> Shared:
+        obj, self.obj = self.obj, None
+        if self.wanted and (lent() or (None, 0))[1] > 0:
+            self.slots = SharedSlots(0, 0)
+        return Shared(obj, self.slots.put_object(obj) if self.slots is not None else None)
+
+    def __exit__(self, *exc):
+        if self.slots is not None:
+            self.slots.close()
+        return False
+
+
 #: the object :func:`shared_object` read last (a worker's tasks of one segment share it)
 _SHARED_OBJECT: tuple = (None, None)
 
